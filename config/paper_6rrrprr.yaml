@@ -1,0 +1,33 @@
+# The paper's 6-RR-RP-RR manipulator (spec model.md §2–4; paper Tables II–III).
+# Units: lengths m, angles deg, masses kg, inertias kg·m², accelerations m/s², forces N.
+# Every key is required; unknown keys are refused (a typo must not pass silently).
+
+geometry:
+  base_joint_height: 0.027        # H_h: height of the base joint points above O_B (m)
+  platform_joint_depth: 0.026     # H_p: depth of the platform joint points below O_P (m)
+  home_height: 0.295              # H: home height of O_P above O_B (m)
+  base_radius: 0.160              # r_b: radius of the base joint circle (m, > 0)
+  platform_radius: 0.125          # r_p: radius of the platform joint circle (m, > 0)
+  base_pair_angle: 96.0           # θ_b: angle between the two base joints of a pair (deg)
+  platform_pair_angle: 24.0       # θ_p: angle between the two platform joints of a pair (deg)
+
+joints:
+  base_offset: 0.010              # U_b = D–H a_2: offset between the base RR-joint axes (m, ≥ 0)
+  platform_offset: 0.010          # U_p = −D–H a_6: offset between the platform RR-joint axes (m, ≥ 0)
+  stroke: [0.20, 0.28]            # actuator joint q4 limits [min, max] (m)
+
+actuator:
+  max_force: 1000.0               # plausibility bound on |f_4jz| (N): larger results are rejected
+
+gravity: [0.0, 0.0, -9.8]         # g in the base frame B (m/s²)
+
+# Link L_ij carries frame F_ij (D–H frame i of leg j); MP carries the platform frame P.
+# com: centre of mass in the link's own frame (m); inertia: principal moments
+# [Ixx, Iyy, Izz] about the centre of mass, axes parallel to that frame (kg·m²).
+links:
+  L1: {mass: 0.155, com: [0.005, 0.0, 0.0],    inertia: [2.5e-5, 2.6e-5, 2.6e-5]}   # base RR cross
+  L2: {mass: 2.0,   com: [0.0, -0.067, 0.0],   inertia: [3.2e-3, 2.1e-3, 3.2e-3]}   # motor housing (mass assumed, spec §4 †)
+  L3: {mass: 0.43,  com: [0.0, 0.0, 0.133],    inertia: [8.8e-4, 8.8e-4, 3.0e-5]}   # screw tube (Ixx sign corrected, spec §4 ‡)
+  L4: {mass: 0.8,   com: [0.0, 0.0, -0.066],   inertia: [1.4e-3, 1.4e-3, 3.2e-5]}   # push rod (Izz corrected, spec §4 ‡)
+  L5: {mass: 0.155, com: [-0.005, 0.0, 0.0],   inertia: [2.5e-5, 2.6e-5, 2.6e-5]}   # platform RR cross
+  MP: {mass: 3.5,   com: [0.0, 0.0, -0.011],   inertia: [2.5e-2, 2.5e-2, 4.8e-2]}   # mobile platform

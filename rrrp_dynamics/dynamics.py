@@ -1,0 +1,336 @@
+"""Newton–Euler inverse dynamics of the whole manipulator (paper §4, spec §5).
+
+The unknowns are the joint forces f_ij and moments τ_ij (all in B) of the joints
+i ∈ {1, 2, 4, 5, 6} of every leg, in the order of paper Eq. 23:
+x = [F_1 F_2 F_4 F_5 F_6 τ_1 τ_2 τ_4 τ_5 τ_6] (150), then, in the ``exact`` formulation,
+the screw's axial moments τ_4jz, j = 1…6 (156).  The equations (rows) are, in the order of
+paper Eq. 21: the Newton equations of L1, L_s = {L2, L3}, L4, L5 of every leg (Eq. 18), of the
+platform (Eq. 20), the Euler equations about O_B of the same bodies, of the platform, and in
+``exact`` the axial moment balance of L3 alone (spec §5).
+
+A·x = b (Eq. 24) has a fixed sparsity pattern, built once; each setpoint only refills the
+values.  ``gmres`` solves it with scipy's GMRES, warm-started from the previous solution and
+left-preconditioned with a sparse LU of a recent A (refreshed when GMRES slows down);
+``direct`` factorises every A.  Both check the true relative residual.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from .errors import InputError, SolverError
+from .kinematics import ACTUATED_JOINT, LegKinematics, LegMotion
+from .model import N_LEGS, Model, default_model
+from .rotation import cross, quaternion_to_matrix
+
+FORMULATIONS = ('exact', 'paper')
+SOLVERS = ('gmres', 'direct')
+#: Frame index (0-based) of the joints that carry unknowns: joints 1, 2, 4, 5, 6.
+JOINT_FRAMES = (0, 1, 3, 4, 5)
+JOINT_NUMBERS = (1, 2, 4, 5, 6)
+#: GMRES iterations after which the preconditioner is refactorised at the current A.
+PRECONDITIONER_REFRESH_ITERATIONS = 4
+_GMRES_MAX_ITERATIONS = 60
+_LEG_LINKS = ('L1', 'L2', 'L3', 'L4', 'L5')
+
+
+def force_column(joint_block: int, leg: int, component: int) -> int:
+    """Column of f_ij (joint_block 0..4 for joints 1, 2, 4, 5, 6; leg 0..5) in x."""
+    return 18 * joint_block + 3 * leg + component
+
+
+def moment_column(joint_block: int, leg: int, axis: int) -> int:
+    """Column of τ_ijx (axis 0) or τ_ijy (axis 1) in x."""
+    return 90 + 12 * joint_block + 2 * leg + axis
+
+
+def axial_moment_column(leg: int) -> int:
+    """Column of τ_4jz (exact formulation only)."""
+    return 150 + leg
+
+
+@dataclass(frozen=True)
+class DynamicsResult:
+    """Everything one setpoint gives; joints are ordered 1, 2, 4, 5, 6 (JOINT_NUMBERS)."""
+
+    actuator_forces: np.ndarray   # (6,) f_4jz = f_4j·Z_4j (N), positive pushes the platform out
+    joint_forces: np.ndarray      # (6, 5, 3) f_ij on L_ij by L_(i−1)j at O_ij, in B (N)
+    joint_moments: np.ndarray     # (6, 5, 3) τ_ij about O_ij, in B (N·m)
+    joint_wrenches: np.ndarray    # (6, 5, 6) (force, moment) of each joint in its frame F_ij
+    motion: LegMotion             # joint values, rates, link motion
+    x: np.ndarray                 # the raw solution of A·x = b
+    solver_iterations: int
+    residual: float               # ‖A·x − b‖ / ‖b‖
+
+    @property
+    def q(self):
+        return self.motion.q
+
+
+class InverseDynamics:
+    """Inverse dynamics of one model: ``solve(pose, twist, accel, wrench)`` per setpoint.
+
+    Keeps warm starts (IK solution, previous x, preconditioner) between calls, so one
+    instance serves one stream of setpoints; ``reset()`` forgets them.
+    """
+
+    def __init__(self, model: Model | None = None, *, formulation: str = 'exact',
+                 solver: str = 'gmres', rtol: float = 1e-10, gravity=None):
+        if formulation not in FORMULATIONS:
+            raise ValueError(f'formulation must be one of {FORMULATIONS}, got {formulation!r}')
+        if solver not in SOLVERS:
+            raise ValueError(f'solver must be one of {SOLVERS}, got {solver!r}')
+        if not (0 < rtol < 1):
+            raise ValueError(f'rtol must be in (0, 1), got {rtol!r}')
+        self.model = model if model is not None else default_model()
+        self.formulation, self.solver, self.rtol = formulation, solver, float(rtol)
+        self.gravity = np.array(self.model.gravity if gravity is None else gravity, float)
+        if self.gravity.shape != (3,) or not np.all(np.isfinite(self.gravity)):
+            raise ValueError(f'gravity must be 3 finite numbers, got {gravity!r}')
+        self.kinematics = LegKinematics(self.model)
+        self.size = 156 if formulation == 'exact' else 150
+        self._build_pattern()
+        links = [self.model.links[name] for name in _LEG_LINKS]
+        self._mass = np.array([link.mass for link in links])                   # (5,)
+        self._inertia = np.array([link.inertia for link in links])             # (5, 3)
+        platform = self.model.links['MP']
+        self._mp_mass, self._mp_com, self._mp_inertia = (platform.mass, platform.com,
+                                                         platform.inertia)
+        self.reset()
+
+    def reset(self):
+        """Forget warm starts: the next setpoint starts IK at q_home and GMRES at x = 0."""
+        self.kinematics.reset()
+        self._x = np.zeros(self.size)
+        self._preconditioner = None
+
+    # ----- the sparsity pattern (built once) ------------------------------------------
+    def _build_pattern(self):
+        """A's entries as gathers from a value vector [1, r_ij (6·5·3), R_ij (6·5·9)]."""
+        one, r0, ax0 = 0, 1, 1 + 90
+        r_src = lambda j, k, c: r0 + (j * 5 + k) * 3 + c                       # noqa: E731
+        ax_src = lambda j, k, c, axis: ax0 + ((j * 5 + k) * 3 + c) * 3 + axis  # noqa: E731
+        # skew(r) entries (row, col, component of r, sign): [r]× f = r × f
+        skew = ((0, 1, 2, -1), (0, 2, 1, 1), (1, 0, 2, 1), (1, 2, 0, -1), (2, 0, 1, -1),
+                (2, 1, 0, 1))
+        rows, cols, src, sign = [], [], [], []
+
+        def add(row, col, source, s):
+            rows.append(row), cols.append(col), src.append(source), sign.append(s)
+
+        exact = self.formulation == 'exact'
+        for j in range(N_LEGS):
+            for body in range(4):                        # L1, L_s, L4, L5: joints body, body+1
+                for c in range(3):                       # Eq. 18, Newton: f_in − f_out
+                    add(18 * body + 3 * j + c, force_column(body, j, c), one, 1.0)
+                    add(18 * body + 3 * j + c, force_column(body + 1, j, c), one, -1.0)
+                row = 75 + 18 * body + 3 * j             # Eq. 18, Euler about O_B
+                for k, s in ((body, 1.0), (body + 1, -1.0)):
+                    for a, b, comp, sg in skew:          # r̃_B,i·f_i
+                        add(row + a, force_column(k, j, b), r_src(j, k, comp), s * sg)
+                    for c in range(3):                   # τ_i = τ_ix X_i + τ_iy Y_i
+                        add(row + c, moment_column(k, j, 0), ax_src(j, k, c, 0), s)
+                        add(row + c, moment_column(k, j, 1), ax_src(j, k, c, 1), s)
+                if exact and body in (1, 2):             # τ_4jz Z_4j: out of L_s, into L4
+                    for c in range(3):
+                        add(row + c, axial_moment_column(j), ax_src(j, 2, c, 2),
+                            -1.0 if body == 1 else 1.0)
+            for c in range(3):                           # Eq. 20, Newton: Σ f_6j
+                add(72 + c, force_column(4, j, c), one, 1.0)
+            for a, b, comp, sg in skew:                  # Eq. 20, Euler: Σ r̃_B,6j f_6j + τ_6j
+                add(147 + a, force_column(4, j, b), r_src(j, 4, comp), sg)
+            for c in range(3):
+                add(147 + c, moment_column(4, j, 0), ax_src(j, 4, c, 0), 1.0)
+                add(147 + c, moment_column(4, j, 1), ax_src(j, 4, c, 1), 1.0)
+            if exact:                                    # L3 axial: Z_3·(−τ_4j) = −τ_4jz
+                add(150 + j, axial_moment_column(j), one, -1.0)
+        rows, cols = np.array(rows), np.array(cols)
+        order = np.lexsort((rows, cols))                 # CSC order: by column, then row
+        if np.any((np.diff(cols[order]) == 0) & (np.diff(rows[order]) == 0)):
+            raise AssertionError('duplicate entries in the sparsity pattern')
+        self._src = np.array(src)[order]
+        self._sign = np.array(sign)[order]
+        indptr = np.searchsorted(cols[order], np.arange(self.size + 1))
+        self._matrix = sp.csc_matrix((np.zeros(len(order)), rows[order], indptr),
+                                     shape=(self.size, self.size))
+        self._values = np.empty(1 + 90 + 270)
+        self._values[0] = 1.0
+
+    @property
+    def nnz(self) -> int:
+        return self._matrix.nnz
+
+    # ----- one setpoint ----------------------------------------------------------------
+    def solve(self, position, orientation, twist, accel, wrench=None, gravity=None
+              ) -> DynamicsResult:
+        """Inverse dynamics of one platform state (all vectors in B).
+
+        position: O_P (3,); orientation: unit quaternion (x, y, z, w) or rotation matrix;
+        twist: (v of O_P, ω); accel: (a of O_P, α); wrench: (force at O_P, moment about
+        O_P) that the surroundings apply ON the platform (default none); gravity: override
+        of the instance's gravity.  Raises InputError, KinematicsError or SolverError.
+        """
+        rotation = _rotation(orientation)
+        wrench = np.zeros(6) if wrench is None else _finite_vector(wrench, 6, 'wrench')
+        g = self.gravity if gravity is None else _finite_vector(gravity, 3, 'gravity')
+        motion = self.kinematics.motion(position, rotation, twist, accel)
+        matrix = self.assemble(motion)
+        rhs = self.right_hand_side(motion, np.asarray(position, float), rotation,
+                                   np.asarray(twist, float), np.asarray(accel, float),
+                                   wrench, g)
+        x, iterations, residual = self._solve_linear(matrix, rhs)
+        return self._result(motion, x, iterations, residual)
+
+    def assemble(self, motion: LegMotion):
+        """A of Eq. 22 for this configuration (the instance's matrix, refilled in place)."""
+        frames = list(JOINT_FRAMES)
+        self._values[1:91] = motion.origin[:, frames].ravel()
+        self._values[91:] = motion.rotation[:, frames].ravel()
+        self._matrix.data[:] = self._values[self._src] * self._sign
+        return self._matrix
+
+    def right_hand_side(self, motion: LegMotion, position, rotation, twist, accel, wrench,
+                        gravity):
+        """b of Eq. 21: inertial and gravity terms of every body, the applied wrench."""
+        rot = motion.rotation[:, :5]
+        com = motion.com[:, :5]
+        # Newton terms G = m (p̈_C − g) (Eq. 18) and Euler terms N = I ω̇ + ω × I ω in B.
+        inertial = self._mass[:, None] * (motion.com_acceleration[:, :5] - gravity)
+        euler = _euler_term(rot, self._inertia, motion.omega[:, :5], motion.omega_dot[:, :5])
+        moment = euler + cross(com, inertial)            # about O_B: N + r̃_B,C·G
+        # Platform (Eq. 8): p̈_CMP = p̈ + ω̇ × c + ω × (ω × c).
+        w, alpha = twist[3:], accel[3:]
+        c = rotation @ self._mp_com
+        mp_inertial = self._mp_mass * (accel[:3] + cross(alpha, c) + cross(w, cross(w, c))
+                                       - gravity)
+        mp_euler = _euler_term(rotation, self._mp_inertia, w, alpha)
+        force_on, moment_on = wrench[:3], wrench[3:]
+        b = np.empty(self.size)
+        bodies_force = np.stack([inertial[:, 0], inertial[:, 1] + inertial[:, 2],
+                                 inertial[:, 3], inertial[:, 4]])          # (4 bodies, 6, 3)
+        bodies_moment = np.stack([moment[:, 0], moment[:, 1] + moment[:, 2], moment[:, 3],
+                                  moment[:, 4]])
+        b[:72] = bodies_force.ravel()
+        b[72:75] = mp_inertial - force_on                                  # Eq. 20
+        b[75:147] = bodies_moment.ravel()
+        b[147:150] = (mp_euler + cross(position + c, mp_inertial)
+                      - cross(position, force_on) - moment_on)
+        if self.formulation == 'exact':
+            # L3 alone about O_3, along Z_3 (spec §5).
+            z3 = rot[:, 2, :, 2]
+            lever = com[:, 2] - motion.origin[:, 2]
+            b[150:] = np.sum(z3 * (euler[:, 2] + cross(lever, inertial[:, 2])), axis=1)
+        return b
+
+    # ----- linear solvers --------------------------------------------------------------
+    def _solve_linear(self, matrix, rhs):
+        b_norm = float(np.linalg.norm(rhs))
+        if b_norm == 0.0:
+            return np.zeros(self.size), 0, 0.0
+        if self.solver == 'direct':
+            x = _factorize(matrix).solve(rhs)
+            iterations = 1
+        else:
+            x, iterations = self._gmres(matrix, rhs, b_norm)
+        residual = float(np.linalg.norm(matrix @ x - rhs)) / b_norm
+        if not residual <= self.rtol:
+            self._x = np.zeros(self.size)
+            self._preconditioner = None
+            raise SolverError(f'{self.solver} did not reach the relative residual '
+                              f'{self.rtol:g} (got {residual:.3g})')
+        self._x = x
+        return x, iterations, residual
+
+    def _gmres(self, matrix, rhs, b_norm):
+        if self._preconditioner is None:
+            self._preconditioner = _preconditioner(matrix)
+        iterations = 0
+        x = self._x
+        for attempt in range(2):
+            counter = _Counter()
+            x, _ = spla.gmres(matrix, rhs, x0=x, rtol=self.rtol * 1e-2, atol=0.0,
+                              M=self._preconditioner, maxiter=_GMRES_MAX_ITERATIONS,
+                              restart=_GMRES_MAX_ITERATIONS, callback=counter,
+                              callback_type='pr_norm')
+            iterations += counter.count
+            converged = np.linalg.norm(matrix @ x - rhs) <= self.rtol * 1e-1 * b_norm
+            if converged and counter.count <= PRECONDITIONER_REFRESH_ITERATIONS:
+                break
+            # Slow or failed: the lagged preconditioner has aged; factorise the current A.
+            self._preconditioner = _preconditioner(matrix)
+            if converged:
+                break
+        return x, iterations
+
+    # ----- results ---------------------------------------------------------------------
+    def _result(self, motion, x, iterations, residual):
+        forces = x[:90].reshape(5, N_LEGS, 3).transpose(1, 0, 2)             # (6, 5, 3)
+        components = x[90:150].reshape(5, N_LEGS, 2).transpose(1, 0, 2)      # (6, 5, 2)
+        axes = motion.rotation[:, list(JOINT_FRAMES)]                        # (6, 5, 3, 3)
+        moments = (axes[..., :2] @ components[..., None])[..., 0]            # τx X + τy Y
+        if self.formulation == 'exact':
+            moments[:, 2] += x[150:, None] * axes[:, 2, :, 2]                # + τ_4jz Z_4j
+        actuator = np.sum(forces[:, 2] * motion.rotation[:, ACTUATED_JOINT, :, 2], axis=1)
+        limit = self.model.max_actuator_force
+        if not np.all(np.abs(actuator) <= limit):
+            leg = int(np.argmax(~(np.abs(actuator) <= limit)))
+            raise SolverError(f'leg {leg + 1}: actuator force {actuator[leg]:.6g} N beyond the '
+                              f'plausibility bound ±{limit:g} N', 'force_limit')
+        local = np.concatenate([
+            (forces[..., None, :] @ axes)[..., 0, :],                        # Rᵀ f
+            (moments[..., None, :] @ axes)[..., 0, :]], axis=2)              # Rᵀ τ
+        return DynamicsResult(actuator, forces, moments, local, motion, x.copy(), iterations,
+                              residual)
+
+
+class _Counter:
+    def __init__(self):
+        self.count = 0
+
+    def __call__(self, _):
+        self.count += 1
+
+
+def _factorize(matrix):
+    try:
+        return spla.splu(matrix)
+    except RuntimeError as err:                          # "Factor is exactly singular"
+        raise SolverError(f'the Newton–Euler matrix is singular ({err})') from None
+
+
+def _preconditioner(matrix):
+    lu = _factorize(matrix.copy())
+    return spla.LinearOperator(matrix.shape, matvec=lu.solve, dtype=float)
+
+
+def _euler_term(rotation, principal, omega, omega_dot):
+    """I ω̇ + ω × I ω in B, with I = R diag(principal) Rᵀ (= d/dt(I ω), Eq. 14)."""
+    rt = np.swapaxes(rotation, -1, -2)
+    w_local = (rt @ omega[..., None])[..., 0]
+    wd_local = (rt @ omega_dot[..., None])[..., 0]
+    local = principal * wd_local + cross(w_local, principal * w_local)
+    return (rotation @ local[..., None])[..., 0]
+
+
+def _finite_vector(value, size, name):
+    arr = np.asarray(value, dtype=float)
+    if arr.shape != (size,):
+        raise InputError(f'{name} must have {size} components, got shape {arr.shape}')
+    if not np.all(np.isfinite(arr)):
+        raise InputError(f'{name} has a non-finite value: {arr.tolist()}', 'non_finite')
+    return arr
+
+
+def _rotation(orientation):
+    arr = np.asarray(orientation, dtype=float)
+    if arr.shape == (4,):
+        return quaternion_to_matrix(arr)
+    if arr.shape == (3, 3):
+        if not np.all(np.isfinite(arr)):
+            raise InputError('rotation matrix has a non-finite value', 'non_finite')
+        return arr
+    raise InputError(f'orientation must be a quaternion (4,) or a rotation matrix (3, 3), '
+                     f'got shape {arr.shape}')

@@ -1,0 +1,292 @@
+"""Leg kinematics of the 6-RR-RP-RR manipulator, vectorised over the six legs.
+
+A leg is the modified D–H chain of spec §3 (paper Eq. 1): frame F_i = F_(i−1)·T_i with
+T_i = RotX(α_i)·TransX(a_i)·RotZ(θ_i)·TransZ(d_i), F_0 = B_j, and the loop closes when
+F_6 = P_j (paper Eqs. 29–31).  Arrays are indexed [leg, joint, ...] with joints 0..5 for
+joints 1..6; frame i of a leg is attached to link L_i (F_6 = P_j is fixed in the platform).
+
+``LegKinematics.motion`` is the whole kinematic front end of the dynamics: inverse
+kinematics by Newton–Raphson (paper Eq. 2), joint rates and accelerations (Eqs. 3–5) and the
+motion of every link in B (Eqs. 9–13).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import InputError, KinematicsError
+from .model import N_LEGS, Model
+from .rotation import cross
+
+ALPHA = np.deg2rad([0.0, 90.0, 90.0, 0.0, 90.0, 90.0])   # α_i of spec §3
+REVOLUTE = np.array([1.0, 1.0, 1.0, 0.0, 1.0, 1.0])[:, None]  # joint 4 is prismatic
+PRISMATIC = 1.0 - REVOLUTE
+ACTUATED_JOINT = 3                                          # q4, 0-based
+
+#: Newton–Raphson stops when the largest pose residual (m and rad) is at most this.
+IK_TOLERANCE = 1e-12
+IK_MAX_ITERATIONS = 30
+#: Largest Newton step (rad for revolutes, m for the screw) before the step is shortened.
+IK_MAX_STEP = (0.3, 0.03)
+#: A leg (or the platform) whose scaled condition number exceeds this is singular.
+SINGULARITY_CONDITION = 1e6
+
+
+def _rot_x(angles):
+    c, s = np.cos(angles), np.sin(angles)
+    m = np.zeros(np.shape(angles) + (3, 3))
+    m[..., 0, 0] = 1.0
+    m[..., 1, 1], m[..., 1, 2], m[..., 2, 1], m[..., 2, 2] = c, -s, s, c
+    return m
+
+
+@dataclass
+class LegMotion:
+    """Kinematic state of all legs for one platform state (all vectors in B)."""
+
+    q: np.ndarray                 # (6, 6) joint values q1..q6 (rad, q4 in m)
+    qd: np.ndarray                # (6, 6) joint rates (paper Eq. 3)
+    qdd: np.ndarray               # (6, 6) joint accelerations (paper Eq. 5)
+    rotation: np.ndarray          # (6, 6, 3, 3) frames F_1..F_6 (columns X, Y, Z)
+    origin: np.ndarray            # (6, 6, 3) O_1..O_6
+    omega: np.ndarray             # (6, 6, 3) angular velocity of the body carrying F_i (Eq. 9)
+    omega_dot: np.ndarray         # (6, 6, 3) its angular acceleration (Eq. 11)
+    velocity: np.ndarray          # (6, 6, 3) velocity of O_i (Eq. 10)
+    acceleration: np.ndarray      # (6, 6, 3) acceleration of O_i (Eq. 12)
+    com: np.ndarray               # (6, 6, 3) centre of mass of the body carrying F_i
+    com_velocity: np.ndarray      # (6, 6, 3)
+    com_acceleration: np.ndarray  # (6, 6, 3) (Eq. 13)
+    ik_iterations: int
+    leg_condition: np.ndarray     # (6,) scaled condition number of each leg Jacobian
+    platform_condition: float     # scaled condition number of the actuator Jacobian
+
+    @property
+    def axes(self) -> np.ndarray:
+        """Z_i of every frame, (6, 6, 3)."""
+        return self.rotation[..., 2]
+
+
+class LegKinematics:
+    """The six legs of one model; keeps the last IK solution as warm start."""
+
+    def __init__(self, model: Model):
+        self.model = model
+        self._rx = _rot_x(ALPHA)                                    # (6, 3, 3)
+        self._a = np.array([0.0, model.base_offset, 0.0, 0.0, 0.0, -model.platform_offset])
+        # Link centres of mass in their own frames F_1..F_5; F_6 carries none (the platform
+        # is handled as a body of its own) — row 5 stays zero.
+        self._com_local = np.zeros((6, 3))
+        for i, name in enumerate(('L1', 'L2', 'L3', 'L4', 'L5')):
+            self._com_local[i] = model.links[name].com
+        length = float(np.mean(model.leg_length_home))
+        # Jacobians are compared dimensionless: lengths in units of the leg length.
+        self._row_scale = np.array([1 / length] * 3 + [1.0] * 3)
+        self._col_scale = np.where(REVOLUTE[:, 0] > 0, 1.0, length)
+        self._twist_scale = np.array([1.0] * 3 + [1 / length] * 3)
+        self.q_start = model.q_home.copy()
+
+    def reset(self):
+        """Forget the warm start (the next IK starts from q_home)."""
+        self.q_start = self.model.q_home.copy()
+
+    # ----- forward kinematics and the leg Jacobian ------------------------------------
+    def forward(self, q):
+        """Frames F_1..F_6 of every leg: rotations (6, 6, 3, 3) and origins (6, 6, 3)."""
+        theta = q * REVOLUTE[:, 0]
+        c, s = np.cos(theta), np.sin(theta)
+        rz = np.zeros(q.shape + (3, 3))
+        rz[..., 0, 0], rz[..., 0, 1], rz[..., 1, 0], rz[..., 1, 1] = c, -s, s, c
+        rz[..., 2, 2] = 1.0
+        step = self._rx @ rz                                        # RotX(α_i)·RotZ(θ_i)
+        rotation = np.empty(q.shape + (3, 3))
+        origin = np.empty(q.shape + (3,))
+        r_prev, o_prev = self.model.base_frames, self.model.base_points
+        for i in range(6):
+            r_i = r_prev @ step[:, i]
+            # O_i = O_(i−1) + a_i X_(i−1) + d_i Z_i   (Eq. 1)
+            o_i = o_prev + self._a[i] * r_prev[:, :, 0]
+            if i == ACTUATED_JOINT:
+                o_i = o_i + q[:, i, None] * r_i[:, :, 2]
+            rotation[:, i], origin[:, i] = r_i, o_i
+            r_prev, o_prev = r_i, o_i
+        return rotation, origin
+
+    @staticmethod
+    def leg_jacobian(rotation, origin):
+        """Geometric Jacobian of each leg at O_6 in B: [v_6; ω_6] = J q̇, shape (6, 6, 6)."""
+        z = rotation[..., 2]
+        lever = origin[:, 5:6, :] - origin
+        linear = REVOLUTE * cross(z, lever) + PRISMATIC * z
+        return np.concatenate([linear, REVOLUTE * z], axis=2).transpose(0, 2, 1)
+
+    # ----- inverse kinematics ----------------------------------------------------------
+    def _targets(self, position, rotation):
+        m = self.model
+        return rotation @ m.platform_frames, position + m.platform_points @ rotation.T
+
+    def inverse(self, position, rotation, q_start=None):
+        """Newton–Raphson on the 6-D pose residual of every leg (paper Eq. 2, analytic J).
+
+        Returns (q, frame rotations, frame origins, iterations); raises KinematicsError
+        naming the leg when a leg does not converge, converges to another branch or
+        leaves the stroke limits.
+        """
+        target_r, target_o = self._targets(position, rotation)
+        q = (self.q_start if q_start is None else q_start).copy()
+        max_rev, max_pri = IK_MAX_STEP
+        for iteration in range(IK_MAX_ITERATIONS + 1):
+            frames_r, frames_o = self.forward(q)
+            err = self._pose_error(frames_r, frames_o, target_r, target_o)
+            size = np.max(np.abs(err), axis=1)
+            if np.all(size <= IK_TOLERANCE):
+                break
+            if iteration == IK_MAX_ITERATIONS or not np.all(np.isfinite(size)):
+                leg = int(np.argmax(np.where(np.isfinite(size), size, np.inf)))
+                raise KinematicsError(
+                    f'leg {leg + 1}: inverse kinematics did not converge '
+                    f'(pose residual {size[leg]:.3g} after {iteration} iterations)',
+                    'ik_not_converged', leg + 1)
+            try:
+                step = np.linalg.solve(self.leg_jacobian(frames_r, frames_o),
+                                       err[..., None])[..., 0]
+            except np.linalg.LinAlgError:
+                raise KinematicsError('inverse kinematics met a singular leg Jacobian',
+                                      'leg_singularity') from None
+            # Shorten steps that are too long to trust (far from the solution).
+            ratio = np.maximum(np.max(np.abs(step * REVOLUTE[:, 0]), axis=1) / max_rev,
+                               np.abs(step[:, ACTUATED_JOINT]) / max_pri)
+            q = q + step / np.maximum(ratio, 1.0)[:, None]
+        self._check_branch(q)
+        return q, frames_r, frames_o, iteration
+
+    @staticmethod
+    def _pose_error(frames_r, frames_o, target_r, target_o):
+        """[position error; rotation error] of frame 6 against P_j, (6, 6), in B."""
+        r_err = target_r @ frames_r[:, 5].transpose(0, 2, 1)       # R_target · R_6ᵀ
+        rot = 0.5 * np.stack([r_err[:, 2, 1] - r_err[:, 1, 2],
+                              r_err[:, 0, 2] - r_err[:, 2, 0],
+                              r_err[:, 1, 0] - r_err[:, 0, 1]], axis=1)
+        return np.concatenate([target_o - frames_o[:, 5], rot], axis=1)
+
+    def _check_branch(self, q):
+        """The solution must be the branch continuous with q_home, inside the stroke."""
+        wrapped = (q - self.model.q_home + np.pi) % (2 * np.pi) - np.pi
+        off_branch = np.abs(wrapped[:, [0, 1, 2, 4, 5]]) >= np.pi / 2
+        if np.any(off_branch):
+            leg = int(np.argmax(np.any(off_branch, axis=1)))
+            raise KinematicsError(
+                f'leg {leg + 1}: inverse kinematics reached another solution branch '
+                f'(q = {np.round(q[leg], 4).tolist()})', 'ik_not_converged', leg + 1)
+        low, high = self.model.stroke
+        q4 = q[:, ACTUATED_JOINT]
+        outside = (q4 < low) | (q4 > high)
+        if np.any(outside):
+            leg = int(np.argmax(outside))
+            raise KinematicsError(
+                f'leg {leg + 1}: actuator stroke q4 = {q4[leg]:.6f} m outside '
+                f'[{low}, {high}] m', 'stroke_limit', leg + 1)
+
+    # ----- velocities and accelerations -----------------------------------------------
+    @staticmethod
+    def _chain_rates(z, origin, rates):
+        """J·rates at every frame: angular (Eq. 9) and linear rates of every O_i (Eq. 10).
+
+        ω_i = Σ_{k≤i} θ̇_k Z_k;  v_i = Σ_{k≤i} θ̇_k Z_k × (O_i − O_k) + ḋ_k Z_k.
+        """
+        u = rates[..., None] * z
+        w = REVOLUTE * u
+        omega = np.cumsum(w, axis=1)
+        linear = (cross(omega, origin) - np.cumsum(cross(w, origin), axis=1)
+                  + np.cumsum(PRISMATIC * u, axis=1))
+        return u, w, omega, linear
+
+    def motion(self, position, rotation, twist, accel, q_start=None) -> LegMotion:
+        """IK, joint rates/accelerations and every link's motion for one platform state.
+
+        position: O_P in B (3,); rotation: R of P in B (3, 3); twist: (v of O_P, ω) (6,);
+        accel: (a of O_P, α) (6,), all in B.  On success the solution becomes the warm
+        start of the next call.
+        """
+        position, rotation, twist, accel = _checked(position, rotation, twist, accel)
+        q, rot, org, iterations = self.inverse(position, rotation, q_start)
+        jac = self.leg_jacobian(rot, org)
+        rs, cs = self._row_scale, self._col_scale
+        try:
+            jac_inv = np.linalg.inv(jac)
+        except np.linalg.LinAlgError:
+            jac_inv = np.full_like(jac, np.inf)
+        leg_condition = self._condition(jac * rs[:, None] * cs, jac_inv / cs[:, None] / rs)
+        singular = ~(leg_condition <= SINGULARITY_CONDITION)
+        if np.any(singular):
+            leg = int(np.argmax(singular))
+            raise KinematicsError(f'leg {leg + 1}: at a leg singularity (condition number '
+                                  f'{leg_condition[leg]:.3g})', 'leg_singularity', leg + 1)
+        v, w_p, a, alpha = twist[:3], twist[3:], accel[:3], accel[3:]
+        lever = org[:, 5] - position                                # r from O_P to O_Pj
+        # Paper Eq. 3: q̇ = J⁻¹·(velocity of O_Pj, ω).
+        end_twist = np.concatenate([v + cross(w_p, lever), np.broadcast_to(w_p, (6, 3))], 1)
+        qd = (jac_inv @ end_twist[..., None])[..., 0]
+        z = rot[..., 2]
+        u, w, omega, vel = self._chain_rates(z, org, qd)
+        # Bias accelerations (q̈ = 0): ẇ_k = ω_(k−1) × θ̇_k Z_k (Eq. 11), and for the screw
+        # 2ḋ ω × Z (Eq. 12) — one ḋ ω × Z from Ż_4, one from the lever rate.
+        du = cross(omega - w, u)
+        wdot = REVOLUTE * du
+        alpha_bias = np.cumsum(wdot, axis=1)
+        acc_bias = (cross(alpha_bias, org) - np.cumsum(cross(wdot, org), axis=1)
+                    + cross(omega, vel) - np.cumsum(cross(w, vel), axis=1)
+                    + np.cumsum(PRISMATIC * du, axis=1))
+        # Paper Eq. 5: q̈ = J⁻¹·(acceleration of O_Pj, α) − J⁻¹·J̇·q̇.
+        end_acc = a + cross(alpha, lever) + cross(w_p, cross(w_p, lever))
+        rhs = np.concatenate([end_acc - acc_bias[:, 5], alpha - alpha_bias[:, 5]], axis=1)
+        qdd = (jac_inv @ rhs[..., None])[..., 0]
+        _, _, alpha_q, acc_q = self._chain_rates(z, org, qdd)
+        omega_dot, acc = alpha_bias + alpha_q, acc_bias + acc_q
+        # Centres of mass (Eq. 13): c = R·c_local, a_C = a_O + ω̇ × c + ω × (ω × c).
+        c = (rot @ self._com_local[:, :, None])[..., 0]
+        com_vel = vel + cross(omega, c)
+        com_acc = acc + cross(omega_dot, c) + cross(omega, cross(omega, c))
+        platform_condition = self._platform_condition(jac_inv, lever)
+        if not platform_condition <= SINGULARITY_CONDITION:
+            raise KinematicsError(f'platform at a singular configuration (actuator Jacobian '
+                                  f'condition number {platform_condition:.3g})',
+                                  'platform_singularity')
+        self.q_start = q
+        return LegMotion(q, qd, qdd, rot, org, omega, omega_dot, vel, acc, org + c, com_vel,
+                         com_acc, iterations, leg_condition, platform_condition)
+
+    @staticmethod
+    def _condition(matrix, inverse):
+        """Frobenius-norm condition number (invariant to rotations of B), over the last two
+        axes."""
+        return np.sqrt(np.sum(matrix * matrix, axis=(-2, -1))
+                       * np.sum(inverse * inverse, axis=(-2, -1)))
+
+    def _platform_condition(self, jac_inv, lever):
+        """Condition of the actuator Jacobian J_a (q̇4 = J_a·[v; ω]) scaled to leg length."""
+        a = jac_inv[:, ACTUATED_JOINT, :3]
+        b = jac_inv[:, ACTUATED_JOINT, 3:]
+        j_a = np.concatenate([a, cross(lever, a) + b], axis=1) / self._twist_scale
+        try:
+            inverse = np.linalg.inv(j_a)
+        except np.linalg.LinAlgError:
+            return float('inf')
+        return float(self._condition(j_a, inverse))
+
+
+def _checked(position, rotation, twist, accel):
+    """Shapes and finiteness of one platform state (rotation: a rotation matrix)."""
+    out = []
+    for name, value, shape in (('position', position, (3,)), ('rotation', rotation, (3, 3)),
+                               ('twist', twist, (6,)), ('acceleration', accel, (6,))):
+        arr = np.asarray(value, dtype=float)
+        if arr.shape != shape:
+            raise InputError(f'{name} must have shape {shape}, got {arr.shape}')
+        if not np.all(np.isfinite(arr)):
+            raise InputError(f'{name} has a non-finite value: {arr.tolist()}', 'non_finite')
+        out.append(arr)
+    rot = out[1]
+    if np.max(np.abs(rot.T @ rot - np.eye(3))) > 1e-6 or np.linalg.det(rot) < 0:
+        raise InputError('rotation is not a proper rotation matrix', 'bad_quaternion')
+    return out

@@ -1,0 +1,276 @@
+"""The manipulator model: parameters of spec §2–4, the YAML loader and its validation.
+
+``default_model()`` is the spec's (paper) model without any file; ``load_model(path)`` reads a
+file of the form of ``config/paper_6rrrprr.yaml`` and refuses anything it cannot use with a
+``ModelError`` that names the file, the key and the reason.  Derived geometry (joint points,
+the fixed frames B_j and P_j, the home joint values) is computed once per model.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from .errors import ModelError
+
+LINK_NAMES = ('L1', 'L2', 'L3', 'L4', 'L5', 'MP')
+N_LEGS = 6
+E_Z = np.array([0.0, 0.0, 1.0])
+
+
+@dataclass(frozen=True)
+class LinkInertia:
+    """A rigid body: mass (kg), centre of mass in its own frame (m), principal moments
+    [Ixx, Iyy, Izz] about the centre of mass, axes parallel to that frame (kg·m²)."""
+
+    mass: float
+    com: np.ndarray
+    inertia: np.ndarray
+
+
+@dataclass(frozen=True)
+class Model:
+    """All parameters of spec §2–4 (lengths m, angles rad, masses kg)."""
+
+    base_joint_height: float       # H_h
+    platform_joint_depth: float    # H_p
+    home_height: float             # H
+    base_radius: float             # r_b
+    platform_radius: float         # r_p
+    base_pair_angle: float         # θ_b (rad)
+    platform_pair_angle: float     # θ_p (rad)
+    base_offset: float             # U_b (D–H a_2)
+    platform_offset: float         # U_p (D–H a_6 = −U_p)
+    stroke: tuple[float, float]    # limits of the actuator joint q4 (m)
+    max_actuator_force: float      # plausibility bound on |f_4jz| (N)
+    gravity: np.ndarray            # default g in B (m/s²)
+    links: dict = field(repr=False)  # name -> LinkInertia, names LINK_NAMES
+    source: str = '<default model>'
+
+    # ----- derived geometry (spec §2) -------------------------------------------------
+    @cached_property
+    def _pair_angles(self):
+        j = np.arange(N_LEGS)
+        k = j // 2
+        s = np.where(j % 2 == 0, -1.0, 1.0)          # s_j = −1 for odd (1-based) legs
+        phi_b = np.deg2rad(120.0) * k + s * self.base_pair_angle / 2
+        phi_p = np.deg2rad(120.0) * k + s * self.platform_pair_angle / 2
+        return phi_b, phi_p
+
+    @cached_property
+    def base_points(self) -> np.ndarray:
+        """O_Bj in B, shape (6, 3)."""
+        phi_b, _ = self._pair_angles
+        r = self.base_radius
+        return np.stack([r * np.cos(phi_b), r * np.sin(phi_b),
+                         np.full(N_LEGS, self.base_joint_height)], axis=1)
+
+    @cached_property
+    def platform_points(self) -> np.ndarray:
+        """O_Pj in P, shape (6, 3)."""
+        _, phi_p = self._pair_angles
+        r = self.platform_radius
+        return np.stack([r * np.cos(phi_p), r * np.sin(phi_p),
+                         np.full(N_LEGS, -self.platform_joint_depth)], axis=1)
+
+    @cached_property
+    def home_position(self) -> np.ndarray:
+        return np.array([0.0, 0.0, self.home_height])
+
+    @cached_property
+    def _home_leg_vectors(self):
+        d = self.home_position + self.platform_points - self.base_points
+        return d / np.linalg.norm(d, axis=1, keepdims=True), np.linalg.norm(d, axis=1)
+
+    @cached_property
+    def leg_length_home(self) -> np.ndarray:
+        """L_home = |O_Pj − O_Bj| at home, per leg (m)."""
+        return self._home_leg_vectors[1]
+
+    @cached_property
+    def base_frames(self) -> np.ndarray:
+        """Rotation of B_j in B (columns x, y, z), shape (6, 3, 3): x = u_j, z ∥ e_z × u_j."""
+        u = self._home_leg_vectors[0]
+        z = np.cross(E_Z, u)
+        z /= np.linalg.norm(z, axis=1, keepdims=True)
+        return np.stack([u, np.cross(z, u), z], axis=2)
+
+    @cached_property
+    def platform_frames(self) -> np.ndarray:
+        """Rotation of P_j in P, shape (6, 3, 3): x = −u_j, z ∥ u_j × e_z."""
+        u = self._home_leg_vectors[0]
+        z = np.cross(u, E_Z)
+        z /= np.linalg.norm(z, axis=1, keepdims=True)
+        return np.stack([-u, np.cross(z, -u), z], axis=2)
+
+    @cached_property
+    def q_home(self) -> np.ndarray:
+        """Joint values at home, shape (6, 6): (0, 90°, 0, L_home − U_b − U_p, −90°, 0)."""
+        q = np.tile([0.0, math.pi / 2, 0.0, 0.0, -math.pi / 2, 0.0], (N_LEGS, 1))
+        q[:, 3] = self.leg_length_home - self.base_offset - self.platform_offset
+        return q
+
+    def link(self, name: str) -> LinkInertia:
+        return self.links[name]
+
+
+# ----- the spec's model ---------------------------------------------------------------
+_DEFAULT = {
+    'geometry': {
+        'base_joint_height': 0.027, 'platform_joint_depth': 0.026, 'home_height': 0.295,
+        'base_radius': 0.160, 'platform_radius': 0.125,
+        'base_pair_angle': 96.0, 'platform_pair_angle': 24.0,
+    },
+    'joints': {'base_offset': 0.010, 'platform_offset': 0.010, 'stroke': [0.20, 0.28]},
+    'actuator': {'max_force': 1000.0},
+    'gravity': [0.0, 0.0, -9.8],
+    'links': {
+        'L1': {'mass': 0.155, 'com': [0.005, 0.0, 0.0], 'inertia': [2.5e-5, 2.6e-5, 2.6e-5]},
+        'L2': {'mass': 2.0, 'com': [0.0, -0.067, 0.0], 'inertia': [3.2e-3, 2.1e-3, 3.2e-3]},
+        'L3': {'mass': 0.43, 'com': [0.0, 0.0, 0.133], 'inertia': [8.8e-4, 8.8e-4, 3.0e-5]},
+        'L4': {'mass': 0.8, 'com': [0.0, 0.0, -0.066], 'inertia': [1.4e-3, 1.4e-3, 3.2e-5]},
+        'L5': {'mass': 0.155, 'com': [-0.005, 0.0, 0.0], 'inertia': [2.5e-5, 2.6e-5, 2.6e-5]},
+        'MP': {'mass': 3.5, 'com': [0.0, 0.0, -0.011], 'inertia': [2.5e-2, 2.5e-2, 4.8e-2]},
+    },
+}
+
+
+def default_model_dict() -> dict:
+    """The spec's model as a plain mapping (a fresh copy: callers may edit it)."""
+    return yaml.safe_load(yaml.safe_dump(_DEFAULT))
+
+
+def default_model() -> Model:
+    """The spec's (paper) model, with no file."""
+    return model_from_dict(default_model_dict(), '<default model>')
+
+
+# ----- loading and validation ---------------------------------------------------------
+_SCHEMA = {
+    'geometry': ('base_joint_height', 'platform_joint_depth', 'home_height', 'base_radius',
+                 'platform_radius', 'base_pair_angle', 'platform_pair_angle'),
+    'joints': ('base_offset', 'platform_offset', 'stroke'),
+    'actuator': ('max_force',),
+    'gravity': None,
+    'links': LINK_NAMES,
+}
+_LINK_KEYS = ('mass', 'com', 'inertia')
+
+
+def load_model(path) -> Model:
+    """Read and validate a model YAML file (yaml.safe_load only)."""
+    source = str(path)
+    try:
+        text = Path(path).read_text(encoding='utf-8')
+    except FileNotFoundError:
+        raise ModelError(source, '', 'file not found') from None
+    except (OSError, UnicodeDecodeError) as err:
+        raise ModelError(source, '', f'cannot read the file ({err})') from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as err:
+        raise ModelError(source, '', f'not valid YAML ({err})'.replace('\n', ' ')) from None
+    return model_from_dict(data, source)
+
+
+def model_from_dict(data, source: str = '<mapping>') -> Model:
+    """Validate a mapping of the model file's form and build the Model."""
+    v = _Validator(source)
+    v.mapping(data, '', tuple(_SCHEMA))
+    geometry = v.mapping(data['geometry'], 'geometry', _SCHEMA['geometry'])
+    joints = v.mapping(data['joints'], 'joints', _SCHEMA['joints'])
+    actuator = v.mapping(data['actuator'], 'actuator', _SCHEMA['actuator'])
+    links_data = v.mapping(data['links'], 'links', LINK_NAMES)
+
+    g = {k: v.number(geometry[k], f'geometry.{k}') for k in _SCHEMA['geometry']}
+    for key in ('base_radius', 'platform_radius', 'home_height'):
+        v.check(g[key] > 0, f'geometry.{key}', f'must be > 0, got {g[key]!r}')
+    for key in ('base_joint_height', 'platform_joint_depth'):
+        v.check(g[key] >= 0, f'geometry.{key}', f'must be ≥ 0, got {g[key]!r}')
+    for key in ('base_pair_angle', 'platform_pair_angle'):
+        v.check(0 < g[key] < 120, f'geometry.{key}', f'must be in (0, 120) deg, got {g[key]!r}')
+    offsets = {k: v.number(joints[k], f'joints.{k}') for k in ('base_offset', 'platform_offset')}
+    for key, value in offsets.items():
+        v.check(value >= 0, f'joints.{key}', f'offset must be ≥ 0, got {value!r}')
+    stroke = v.vector(joints['stroke'], 'joints.stroke', 2)
+    v.check(stroke[0] > 0, 'joints.stroke', f'minimum must be > 0, got {stroke[0]!r}')
+    v.check(stroke[0] < stroke[1], 'joints.stroke',
+            f'limits reversed or empty: [{stroke[0]!r}, {stroke[1]!r}] (need min < max)')
+    max_force = v.number(actuator['max_force'], 'actuator.max_force')
+    v.check(max_force > 0, 'actuator.max_force', f'must be > 0, got {max_force!r}')
+    gravity = v.vector(data['gravity'], 'gravity', 3)
+
+    links = {}
+    for name in LINK_NAMES:
+        key = f'links.{name}'
+        entry = v.mapping(links_data[name], key, _LINK_KEYS)
+        mass = v.number(entry['mass'], f'{key}.mass')
+        v.check(mass > 0, f'{key}.mass', f'mass must be > 0, got {mass!r}')
+        com = v.vector(entry['com'], f'{key}.com', 3)
+        inertia = v.vector(entry['inertia'], f'{key}.inertia', 3)
+        for axis, moment in zip(('Ixx', 'Iyy', 'Izz'), inertia):
+            v.check(moment >= 0, f'{key}.inertia',
+                    f'principal moment {axis} = {moment!r} is negative')
+        total = float(np.sum(inertia))
+        for axis, moment in zip(('Ixx', 'Iyy', 'Izz'), inertia):
+            v.check(2 * moment <= total * (1 + 1e-12), f'{key}.inertia',
+                    f'{axis} = {moment!r} exceeds the sum of the other two principal moments '
+                    '(triangle inequality broken: not a rigid body)')
+        links[name] = LinkInertia(mass, com, inertia)
+
+    model = Model(
+        base_joint_height=g['base_joint_height'], platform_joint_depth=g['platform_joint_depth'],
+        home_height=g['home_height'], base_radius=g['base_radius'],
+        platform_radius=g['platform_radius'],
+        base_pair_angle=math.radians(g['base_pair_angle']),
+        platform_pair_angle=math.radians(g['platform_pair_angle']),
+        base_offset=offsets['base_offset'], platform_offset=offsets['platform_offset'],
+        stroke=(stroke[0], stroke[1]), max_actuator_force=max_force, gravity=gravity,
+        links=links, source=source)
+    v.check(model.home_height - model.platform_joint_depth > model.base_joint_height,
+            'geometry.home_height', 'the platform joints must be above the base joints at home')
+    q4_home = float(model.q_home[0, 3])
+    v.check(stroke[0] <= q4_home <= stroke[1], 'joints.stroke',
+            f'the home pose needs q4 = {q4_home:.9g} m, outside the stroke limits')
+    return model
+
+
+class _Validator:
+    """Checks of one source; every failure raises ModelError(source, key, reason)."""
+
+    def __init__(self, source: str):
+        self.source = source
+
+    def check(self, ok: bool, key: str, why: str):
+        if not ok:
+            raise ModelError(self.source, key, why)
+
+    def mapping(self, value, key: str, expected: tuple):
+        name = key or 'the document'
+        if value is None and not key:
+            raise ModelError(self.source, '', 'empty file: expected a mapping of sections')
+        self.check(isinstance(value, dict), key or '<top level>',
+                   f'{name} must be a mapping, got {type(value).__name__}')
+        prefix = f'{key}.' if key else ''
+        unknown = [k for k in value if k not in expected]
+        if unknown:
+            raise ModelError(self.source, f'{prefix}{unknown[0]}',
+                             f'unknown key (expected one of: {", ".join(expected)})')
+        for k in expected:
+            self.check(k in value, f'{prefix}{k}', 'missing key')
+        return value
+
+    def number(self, value, key: str) -> float:
+        self.check(isinstance(value, (int, float)) and not isinstance(value, bool), key,
+                   f'must be a number, got {type(value).__name__} {value!r}')
+        self.check(math.isfinite(value), key, f'must be finite, got {value!r}')
+        return float(value)
+
+    def vector(self, value, key: str, size: int) -> np.ndarray:
+        self.check(isinstance(value, list) and len(value) == size, key,
+                   f'must be a list of {size} numbers, got {value!r}')
+        return np.array([self.number(x, f'{key}[{i}]') for i, x in enumerate(value)])

@@ -1,0 +1,91 @@
+"""Rotation helpers: skew, cross products, quaternions (x, y, z, w) and RPY.
+
+RPY follows spec §1: R = Rz(yaw)·Ry(pitch)·Rx(roll), about the fixed axes of B (as ROS).
+All functions broadcast over leading axes.
+"""
+import numpy as np
+
+from .errors import InputError
+
+#: Quaternions whose norm differs from 1 by more than this are refused (not normalised).
+QUATERNION_NORM_TOLERANCE = 1e-6
+
+_I1 = [1, 2, 0]
+_I2 = [2, 0, 1]
+
+
+def cross(a, b):
+    """a × b over the last axis (cheaper than np.cross on small arrays)."""
+    return a[..., _I1] * b[..., _I2] - a[..., _I2] * b[..., _I1]
+
+
+def skew(v):
+    """The matrix [v]× with [v]× w = v × w, over the last axis of v."""
+    v = np.asarray(v, dtype=float)
+    s = np.zeros(v.shape[:-1] + (3, 3))
+    s[..., 0, 1], s[..., 0, 2] = -v[..., 2], v[..., 1]
+    s[..., 1, 0], s[..., 1, 2] = v[..., 2], -v[..., 0]
+    s[..., 2, 0], s[..., 2, 1] = -v[..., 1], v[..., 0]
+    return s
+
+
+def rot_x(angle):
+    c, s = np.cos(angle), np.sin(angle)
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
+def rot_y(angle):
+    c, s = np.cos(angle), np.sin(angle)
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+def rot_z(angle):
+    c, s = np.cos(angle), np.sin(angle)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def rpy_to_matrix(roll, pitch, yaw):
+    """R = Rz(yaw)·Ry(pitch)·Rx(roll)."""
+    return rot_z(yaw) @ rot_y(pitch) @ rot_x(roll)
+
+
+def quaternion_to_matrix(quaternion, tolerance=QUATERNION_NORM_TOLERANCE):
+    """Rotation matrix of a unit quaternion (x, y, z, w); refuses a non-unit one."""
+    q = np.asarray(quaternion, dtype=float)
+    if q.shape != (4,):
+        raise InputError(f'quaternion must have 4 components (x, y, z, w), got {q.shape}')
+    if not np.all(np.isfinite(q)):
+        raise InputError(f'quaternion has a non-finite value: {q.tolist()}', 'non_finite')
+    norm = float(np.sqrt(q @ q))
+    if abs(norm - 1.0) > tolerance:
+        raise InputError(f'quaternion norm is {norm:.9g}, not 1 (tolerance {tolerance:g})',
+                         'bad_quaternion')
+    x, y, z, w = q / norm
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+    ])
+
+
+def matrix_to_quaternion(rotation):
+    """Unit quaternion (x, y, z, w), w ≥ 0, of a rotation matrix (Shepperd's method)."""
+    m = np.asarray(rotation, dtype=float)
+    trace = m[0, 0] + m[1, 1] + m[2, 2]
+    candidates = np.array([trace, m[0, 0], m[1, 1], m[2, 2]])
+    k = int(np.argmax(candidates))
+    if k == 0:
+        s = 2.0 * np.sqrt(1.0 + trace)
+        q = [(m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s, s / 4]
+    elif k == 1:
+        s = 2.0 * np.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2])
+        q = [s / 4, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s, (m[2, 1] - m[1, 2]) / s]
+    elif k == 2:
+        s = 2.0 * np.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2])
+        q = [(m[0, 1] + m[1, 0]) / s, s / 4, (m[1, 2] + m[2, 1]) / s, (m[0, 2] - m[2, 0]) / s]
+    else:
+        s = 2.0 * np.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1])
+        q = [(m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, s / 4, (m[1, 0] - m[0, 1]) / s]
+    q = np.array(q)
+    q /= np.linalg.norm(q)
+    return -q if q[3] < 0 else q

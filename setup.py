@@ -1,0 +1,44 @@
+from glob import glob
+
+from setuptools import find_packages, setup
+
+package_name = 'rrrp_dynamics'
+
+ROS_WHEELS = [
+    'ros-jazzy-rclpy',
+    'ros-jazzy-std-msgs',
+    'ros-jazzy-geometry-msgs',
+    'ros-jazzy-sensor-msgs',
+    'ros-jazzy-diagnostic-msgs',
+    'ros-jazzy-rmw-fastrtps-cpp',
+]
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=find_packages(exclude=['test', 'bench']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+        ('share/' + package_name + '/config', glob('config/*.yaml')),
+        ('share/' + package_name + '/launch', glob('launch/*.launch.py')),
+    ],
+    package_data={package_name: ['data/*.yaml']},
+    install_requires=['setuptools', 'numpy', 'scipy', 'pyyaml'],
+    extras_require={
+        'ros': ROS_WHEELS,
+        'test': ['pytest', 'hypothesis', 'rosbags>=0.11,<0.12'],
+        'plot': ['matplotlib'],
+    },
+    zip_safe=True,
+    maintainer='rrrp_dynamics maintainers',
+    maintainer_email='maintainers@rrrp-dynamics.invalid',
+    description='Online inverse-dynamics feedforward for a 6-RR-RP-RR parallel manipulator.',
+    license='Apache-2.0',
+    tests_require=['pytest'],
+    entry_points={
+        'console_scripts': [
+            'rrrp-dynamics = rrrp_dynamics.cli:main',
+        ],
+    },
+)
