@@ -39,6 +39,7 @@ setup(
     entry_points={
         'console_scripts': [
             'rrrp-dynamics = rrrp_dynamics.cli:main',
+            'inverse_dynamics_node = rrrp_dynamics.node:main',
         ],
     },
 )

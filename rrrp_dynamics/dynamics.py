@@ -78,7 +78,8 @@ class InverseDynamics:
     """
 
     def __init__(self, model: Model | None = None, *, formulation: str = 'exact',
-                 solver: str = 'gmres', rtol: float = 1e-10, gravity=None):
+                 solver: str = 'gmres', rtol: float = 1e-10, gravity=None,
+                 max_actuator_force: float | None = None):
         if formulation not in FORMULATIONS:
             raise ValueError(f'formulation must be one of {FORMULATIONS}, got {formulation!r}')
         if solver not in SOLVERS:
@@ -90,6 +91,10 @@ class InverseDynamics:
         self.gravity = np.array(self.model.gravity if gravity is None else gravity, float)
         if self.gravity.shape != (3,) or not np.all(np.isfinite(self.gravity)):
             raise ValueError(f'gravity must be 3 finite numbers, got {gravity!r}')
+        self.max_actuator_force = float(self.model.max_actuator_force
+                                        if max_actuator_force is None else max_actuator_force)
+        if not self.max_actuator_force > 0:
+            raise ValueError(f'max_actuator_force must be > 0, got {max_actuator_force!r}')
         self.kinematics = LegKinematics(self.model)
         self.size = 156 if formulation == 'exact' else 150
         self._build_pattern()
@@ -274,7 +279,7 @@ class InverseDynamics:
         if self.formulation == 'exact':
             moments[:, 2] += x[150:, None] * axes[:, 2, :, 2]                # + τ_4jz Z_4j
         actuator = np.sum(forces[:, 2] * motion.rotation[:, ACTUATED_JOINT, :, 2], axis=1)
-        limit = self.model.max_actuator_force
+        limit = self.max_actuator_force
         if not np.all(np.abs(actuator) <= limit):
             leg = int(np.argmax(~(np.abs(actuator) <= limit)))
             raise SolverError(f'leg {leg + 1}: actuator force {actuator[leg]:.6g} N beyond the '

@@ -1,0 +1,17 @@
+"""Online inverse dynamics of the 6-RR-RP-RR parallel manipulator.
+
+The core (this package without ``node``) needs numpy, scipy and pyyaml only::
+
+    from rrrp_dynamics import InverseDynamics
+    dynamics = InverseDynamics()                     # the paper's model, exact formulation
+    result = dynamics.solve(position, quaternion_xyzw, twist, accel, wrench_on_platform)
+    result.actuator_forces                           # f_4jz of legs 1..6 (N)
+"""
+from .dynamics import DynamicsResult, InverseDynamics
+from .errors import (InputError, KinematicsError, ModelError, RrrpError, SetpointError,
+                     SolverError)
+from .model import Model, default_model, load_model
+
+__all__ = ['DynamicsResult', 'InverseDynamics', 'InputError', 'KinematicsError', 'Model',
+           'ModelError', 'RrrpError', 'SetpointError', 'SolverError', 'default_model',
+           'load_model']
