@@ -91,3 +91,29 @@ def paper_condition(condition: int, times=PAPER_TIMES, home_height: float = 0.29
         state = paper_state(float(t), home_height)
         wrench = paper_wrench_on_platform(float(t), state.rotation) if with_load else np.zeros(6)
         yield float(t), state, g, wrench
+
+
+@dataclass(frozen=True)
+class SinusoidalMotion:
+    """A smooth test motion about home: each of (x, y, z, roll, pitch, yaw) is
+    amplitude·sin(2π·frequency·t + phase) (m and rad), with exact derivatives."""
+
+    amplitude: np.ndarray   # (6,)
+    frequency: np.ndarray   # (6,) Hz
+    phase: np.ndarray       # (6,) rad
+
+    @classmethod
+    def random(cls, rng: np.random.Generator, max_translation=(0.015, 0.015, 0.010),
+               max_angle_deg=5.0, frequency_range=(0.2, 3.0)) -> 'SinusoidalMotion':
+        limits = np.concatenate([max_translation, np.deg2rad([max_angle_deg] * 3)])
+        return cls(rng.uniform(-1, 1, 6) * limits, rng.uniform(*frequency_range, 6),
+                   rng.uniform(0, 2 * np.pi, 6))
+
+    def state(self, t: float, home_height: float = 0.295) -> PlatformState:
+        w = 2 * np.pi * self.frequency
+        arg = w * t + self.phase
+        value = self.amplitude * np.sin(arg)
+        rate = self.amplitude * w * np.cos(arg)
+        acc = -self.amplitude * w * w * np.sin(arg)
+        position = value[:3] + [0.0, 0.0, home_height]
+        return state_from_rpy(position, rate[:3], acc[:3], value[3:], rate[3:], acc[3:])

@@ -1,0 +1,182 @@
+"""Kinematics against independent truths: the spec's table, an independent forward
+kinematics (test/reference_dynamics.py), and finite differences of the IK."""
+import numpy as np
+import pytest
+
+import reference_dynamics as ref
+from rrrp_dynamics.errors import InputError, KinematicsError
+from rrrp_dynamics.kinematics import LegKinematics
+from rrrp_dynamics.model import default_model
+from rrrp_dynamics.rotation import quaternion_to_matrix, matrix_to_quaternion, rpy_to_matrix
+from rrrp_dynamics.trajectory import PAPER_TIMES, SinusoidalMotion, paper_state
+
+SPEC_Q_AT_1S = np.array([  # spec §7
+    [0.047816637, 1.558733654, 0.079777606, 0.242767828, -1.583975445, 0.055406275],
+    [-0.040611403, 1.581716205, 0.060858671, 0.234593799, -1.608896304, -0.059699273],
+    [0.010443501, 1.561931105, 0.058780395, 0.246024033, -1.629173623, 0.031636750],
+    [-0.024038064, 1.568291755, 0.078841885, 0.243542489, -1.569915956, -0.038634376],
+    [0.030452507, 1.587288179, 0.064666427, 0.246315626, -1.589640791, -0.001389351],
+    [-0.042583839, 1.549414087, 0.068240410, 0.237196175, -1.618880248, -0.012164299],
+])
+
+
+def vee(m):
+    return 0.5 * np.stack([m[..., 2, 1] - m[..., 1, 2], m[..., 0, 2] - m[..., 2, 0],
+                           m[..., 1, 0] - m[..., 0, 1]], axis=-1)
+
+
+def assert_scaled_close(actual, expected, rel):
+    """|actual − expected| ≤ rel · max|expected| everywhere (finite differences of the IK
+    have an absolute noise floor, so the bound scales with the quantity's size)."""
+    scale = np.max(np.abs(expected))
+    assert scale > 0
+    error = np.max(np.abs(np.asarray(actual) - expected))
+    assert error <= rel * scale, f'error {error:.3g} > {rel:g} × {scale:.3g}'
+
+
+def derivatives(f, t, h):
+    """First and second derivative of f at t by 5-point central differences."""
+    v = [np.asarray(f(t + k * h)) for k in (-2, -1, 0, 1, 2)]
+    first = (v[0] - 8 * v[1] + 8 * v[3] - v[4]) / (12 * h)
+    second = (-v[0] + 16 * v[1] - 30 * v[2] + 16 * v[3] - v[4]) / (12 * h * h)
+    return first, second
+
+
+@pytest.fixture
+def kin():
+    return LegKinematics(default_model())
+
+
+def test_home_pose_gives_q_home(kin):
+    model = kin.model
+    q, *_ = kin.inverse(model.home_position, np.eye(3), q_start=model.q_home + 0.01)
+    np.testing.assert_allclose(q, model.q_home, atol=1e-12)
+
+
+def test_spec_table_at_one_second(kin):
+    state = paper_state(1.0)
+    q, *_ = kin.inverse(state.position, state.rotation)
+    np.testing.assert_allclose(q, SPEC_Q_AT_1S, atol=1e-9)   # table rounded to 9 decimals
+
+
+def test_ik_closes_every_leg_along_the_spiral(kin):
+    params = ref.spec_parameters()
+    for t in PAPER_TIMES:
+        state = paper_state(t)
+        q, rotation, origin, _ = kin.inverse(state.position, state.rotation)
+        # Independent forward kinematics (4×4 D–H products) of the reference.
+        assert ref.closure_residual(params, state.position, state.rotation, q) <= 1e-12
+        # The chain's last origin is the platform joint point (position closure in metres).
+        target = state.position + kin.model.platform_points @ state.rotation.T
+        assert np.max(np.abs(origin[:, 5] - target)) <= 1e-12
+        kin.q_start = q                                        # warm start, as in streaming
+
+
+def test_cold_and_warm_start_reach_the_same_branch(kin):
+    state = paper_state(2.5)
+    warm = None
+    for t in np.linspace(0, 2.5, 26):
+        s = paper_state(t)
+        warm, *_ = kin.inverse(s.position, s.rotation, q_start=warm)
+    cold, *_ = kin.inverse(state.position, state.rotation, q_start=kin.model.q_home)
+    np.testing.assert_allclose(warm, cold, atol=1e-12)
+
+
+def _check_motion_against_finite_differences(kin, state_at, t, h):
+    state = state_at(t)
+    motion = kin.motion(state.position, state.rotation, state.twist, state.accel)
+
+    def pose(time):
+        s = state_at(time)
+        q, rot, org, _ = kin.inverse(s.position, s.rotation, q_start=motion.q)
+        com = org + (rot @ kin._com_local[:, :, None])[..., 0]
+        return q, rot, org, com
+
+    samples = [pose(t + k * h) for k in (-2, -1, 0, 1, 2)]
+    fd = lambda i: derivatives(lambda time: samples[round((time - t) / h) + 2][i], t, h)  # noqa
+    qd, qdd = fd(0)
+    rot_d, rot_dd = fd(1)
+    rot = motion.rotation
+    omega = vee(rot_d @ np.swapaxes(rot, -1, -2))                 # [ω] = Ṙ Rᵀ
+    omega_dot = vee(rot_dd @ np.swapaxes(rot, -1, -2))            # [ω̇] = skew part of R̈ Rᵀ
+    vel, acc = fd(2)
+    com_vel, com_acc = fd(3)
+    # First derivatives to 1e-7, second to 1e-5 of each quantity's size (the finite
+    # differences converge to the analytic values as h⁴ down to this noise floor).
+    for actual, expected in ((motion.qd, qd), (motion.omega[:, :5], omega[:, :5]),
+                             (motion.velocity, vel), (motion.com_velocity[:, :5], com_vel[:, :5])):
+        assert_scaled_close(actual, expected, 1e-7)
+    for actual, expected in ((motion.qdd, qdd), (motion.omega_dot[:, :5], omega_dot[:, :5]),
+                             (motion.acceleration, acc),
+                             (motion.com_acceleration[:, :5], com_acc[:, :5])):
+        assert_scaled_close(actual, expected, 1e-5)
+    # The last frame moves with the platform.
+    np.testing.assert_allclose(motion.omega[:, 5], np.tile(state.twist[3:], (6, 1)), atol=1e-12)
+    return motion
+
+
+@pytest.mark.parametrize('t', [0.0, 0.8, 1.7, 2.9])
+def test_joint_rates_and_link_motion_match_finite_differences_on_the_spiral(kin, t):
+    # The spiral is slow (1 rad/s): a step of 0.01 s keeps clear of the IK's noise floor.
+    motion = _check_motion_against_finite_differences(kin, paper_state, t, h=1e-2)
+    assert np.max(np.abs(motion.qdd)) > 1e-3          # a real motion, not a trivial one
+
+
+@pytest.mark.parametrize('seed', [1, 2, 3])
+def test_link_motion_matches_finite_differences_on_fast_motions(kin, seed):
+    motion = SinusoidalMotion.random(np.random.default_rng(seed), frequency_range=(1.0, 3.0))
+    result = _check_motion_against_finite_differences(kin, motion.state, 0.37, h=1e-3)
+    assert np.max(np.abs(result.omega_dot)) > 0.1
+
+
+def test_trajectory_derivatives_match_finite_differences():
+    """Eqs. 6–7 (RPY rates → ω, α) against differences of the pose itself."""
+    for state_at in (paper_state, SinusoidalMotion.random(np.random.default_rng(7)).state):
+        for t in (0.3, 1.9):
+            s = state_at(t)
+            v, a = derivatives(lambda time: state_at(time).position, t, 1e-3)
+            rd, rdd = derivatives(lambda time: state_at(time).rotation, t, 1e-3)
+            np.testing.assert_allclose(s.twist[:3], v, atol=1e-12)
+            np.testing.assert_allclose(s.accel[:3], a, atol=1e-9)
+            np.testing.assert_allclose(s.twist[3:], vee(rd @ s.rotation.T), atol=1e-10)
+            np.testing.assert_allclose(s.accel[3:], vee(rdd @ s.rotation.T), atol=1e-8)
+
+
+def test_quaternion_round_trip():
+    rotation = rpy_to_matrix(0.3, -0.2, 2.9)
+    q = matrix_to_quaternion(rotation)
+    assert q[3] >= 0 and abs(np.linalg.norm(q) - 1) < 1e-15
+    np.testing.assert_allclose(quaternion_to_matrix(q), rotation, atol=1e-15)
+    # Against the closed form of a rotation about z.
+    np.testing.assert_allclose(matrix_to_quaternion(rpy_to_matrix(0, 0, 0.5)),
+                               [0, 0, np.sin(0.25), np.cos(0.25)], atol=1e-15)
+
+
+def test_stroke_limit_is_a_typed_error_naming_the_leg(kin):
+    with pytest.raises(KinematicsError) as caught:
+        kin.motion([0, 0, 0.35], np.eye(3), np.zeros(6), np.zeros(6))
+    assert caught.value.reason == 'stroke_limit'
+    assert caught.value.leg in range(1, 7)
+    assert f'leg {caught.value.leg}' in str(caught.value)
+
+
+@pytest.mark.parametrize('position', [[0, 0, 10.0], [5.0, 0, 0.3], [0, 0, -0.3]])
+def test_unreachable_poses_are_typed_errors(kin, position):
+    with pytest.raises(KinematicsError) as caught:
+        kin.motion(position, np.eye(3), np.zeros(6), np.zeros(6))
+    assert caught.value.reason in ('ik_not_converged', 'stroke_limit')
+    # A failure does not spoil the warm start: the next good pose still solves.
+    state = paper_state(1.0)
+    q, *_ = kin.inverse(state.position, state.rotation)
+    np.testing.assert_allclose(q, SPEC_Q_AT_1S, atol=1e-9)
+
+
+def test_bad_numbers_are_input_errors(kin):
+    with pytest.raises(InputError) as caught:
+        kin.motion([0, 0, float('nan')], np.eye(3), np.zeros(6), np.zeros(6))
+    assert caught.value.reason == 'non_finite'
+    with pytest.raises(InputError) as caught:
+        kin.motion([0, 0, 0.295], 2 * np.eye(3), np.zeros(6), np.zeros(6))
+    assert caught.value.reason == 'bad_quaternion'
+    with pytest.raises(InputError, match='shape'):
+        kin.motion([0, 0.295], np.eye(3), np.zeros(6), np.zeros(6))
