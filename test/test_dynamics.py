@@ -1,0 +1,296 @@
+"""Inverse dynamics against independent truths: the spec's home value, the virtual-power
+reference (test/reference_dynamics.py), power balance, the closed-form Stewart platform, the
+other solver and the other formulation."""
+import numpy as np
+import pytest
+
+import reference_dynamics as ref
+from rrrp_dynamics.dynamics import InverseDynamics, JOINT_NUMBERS
+from rrrp_dynamics.errors import InputError, SolverError
+from rrrp_dynamics.model import default_model_dict, model_from_dict
+from rrrp_dynamics.rotation import rpy_to_matrix
+from rrrp_dynamics.trajectory import (PAPER_TIMES, SinusoidalMotion, paper_condition,
+                                      paper_state)
+
+HOME = [0.0, 0.0, 0.295]
+ZERO = np.zeros(6)
+
+
+def model_with(edit):
+    data = default_model_dict()
+    edit(data)
+    return model_from_dict(data)
+
+
+def reference_forces(state, wrench, gravity, params=None):
+    return ref.reference_actuator_forces(params or ref.spec_parameters(), state.position,
+                                         state.rotation, state.twist[:3], state.twist[3:],
+                                         state.accel[:3], state.accel[3:], wrench, gravity)
+
+
+def assert_forces_close(actual, expected, rel):
+    """|Δf| ≤ rel · max|f| + 1e-9 N, as the acceptance bound (with rel = 1e-6) has it."""
+    bound = rel * np.max(np.abs(expected)) + 1e-9
+    error = np.max(np.abs(actual - expected))
+    assert error <= bound, f'max |Δf| = {error:.3g} N > {bound:.3g} N'
+
+
+@pytest.mark.parametrize('formulation', ['exact', 'paper'])
+@pytest.mark.parametrize('solver', ['gmres', 'direct'])
+def test_standing_still_at_home_under_gravity(formulation, solver):
+    result = InverseDynamics(formulation=formulation, solver=solver).solve(
+        HOME, [0, 0, 0, 1], ZERO, ZERO)
+    np.testing.assert_allclose(result.actuator_forces, 16.99994, atol=5e-6)   # spec §5
+    assert result.residual <= 1e-10
+
+
+def test_applied_force_sign_at_home():
+    """A downward push ON the platform of 6 N adds 1/u_z N to every (symmetric) leg."""
+    dyn = InverseDynamics(solver='direct')
+    base = dyn.solve(HOME, [0, 0, 0, 1], ZERO, ZERO).actuator_forces
+    pushed = dyn.solve(HOME, [0, 0, 0, 1], ZERO, ZERO, [0, 0, -6.0, 0, 0, 0]).actuator_forces
+    u_z = (0.295 - 0.026 - 0.027) / 0.259669637
+    np.testing.assert_allclose(pushed - base, 1 / u_z, atol=1e-7)
+
+
+@pytest.mark.parametrize('condition', [1, 2, 3])
+def test_paper_conditions_against_the_virtual_power_reference(condition):
+    times = [0.0, 0.7, 1.5, 2.3, 3.0]
+    dyn = {s: InverseDynamics(solver=s) for s in ('gmres', 'direct')}
+    for t, state, gravity, wrench in paper_condition(condition, times):
+        expected = reference_forces(state, wrench, gravity)
+        for solver in dyn.values():
+            result = solver.solve(state.position, state.rotation, state.twist, state.accel,
+                                  wrench, gravity)
+            # The reference is accurate to ~1e-11 of max|f|; condition 1 has |f| < 0.08 N.
+            assert_forces_close(result.actuator_forces, expected, 1e-8)
+
+
+TILTED = np.array([1.2, -0.8, -9.65])
+
+
+@pytest.mark.parametrize('seed,gravity,loaded', [
+    (11, (0, 0, -9.8), False), (12, (0, 0, 0), False), (13, tuple(TILTED), True),
+    (14, (0, 0, -9.8), True), (15, (0, 0, 0), True)])
+def test_unseen_smooth_motions_against_the_virtual_power_reference(seed, gravity, loaded):
+    rng = np.random.default_rng(seed)
+    motion = SinusoidalMotion.random(rng)
+    wrench = rng.uniform(-20, 20, 6) * [1, 1, 1, 0.1, 0.1, 0.1] if loaded else ZERO
+    dyn = InverseDynamics(gravity=gravity)
+    for t in rng.uniform(0, 3, 3):
+        state = motion.state(t)
+        result = dyn.solve(state.position, state.rotation, state.twist, state.accel, wrench)
+        assert_forces_close(result.actuator_forces,
+                            reference_forces(state, wrench, np.array(gravity, float)), 1e-8)
+
+
+def _power_terms(dyn, result, state, wrench, gravity):
+    """(power of actuators + gravity + applied wrench, rate of kinetic energy) of every body."""
+    motion = result.motion
+    model = dyn.model
+    supplied = float(np.sum(result.actuator_forces * motion.qd[:, 3]))
+    kinetic_rate = 0.0
+    for i, name in enumerate(('L1', 'L2', 'L3', 'L4', 'L5')):
+        link = model.links[name]
+        v_c, a_c = motion.com_velocity[:, i], motion.com_acceleration[:, i]
+        w, wd, rot = motion.omega[:, i], motion.omega_dot[:, i], motion.rotation[:, i]
+        inertia = rot @ np.diag(link.inertia) @ np.swapaxes(rot, 1, 2)
+        supplied += link.mass * float(np.sum(v_c @ gravity))
+        kinetic_rate += link.mass * float(np.sum(a_c * v_c))
+        kinetic_rate += float(np.sum(w * (inertia @ wd[..., None])[..., 0]))
+    mp = model.links['MP']
+    v, w, a, alpha = state.twist[:3], state.twist[3:], state.accel[:3], state.accel[3:]
+    c = state.rotation @ mp.com
+    v_c = v + np.cross(w, c)
+    a_c = a + np.cross(alpha, c) + np.cross(w, np.cross(w, c))
+    inertia = state.rotation @ np.diag(mp.inertia) @ state.rotation.T
+    supplied += mp.mass * v_c @ gravity + wrench[:3] @ v + wrench[3:] @ w
+    kinetic_rate += mp.mass * a_c @ v_c + w @ inertia @ alpha
+    return supplied, kinetic_rate
+
+
+@pytest.mark.parametrize('seed', [21, 22, 23])
+def test_power_balance(seed):
+    """Ideal joints do no work: actuator + gravity + external power = dT/dt (exact model)."""
+    rng = np.random.default_rng(seed)
+    motion = SinusoidalMotion.random(rng, frequency_range=(1.0, 3.0))
+    wrench = rng.uniform(-20, 20, 6) * [1, 1, 1, 0.1, 0.1, 0.1]
+    gravity = np.array([0.5, -0.3, -9.8])
+    dyn = InverseDynamics(gravity=gravity)
+    for t in rng.uniform(0, 3, 4):
+        state = motion.state(t)
+        result = dyn.solve(state.position, state.rotation, state.twist, state.accel, wrench)
+        supplied, kinetic_rate = _power_terms(dyn, result, state, wrench, gravity)
+        scale = np.sum(np.abs(result.actuator_forces * result.motion.qd[:, 3])) + abs(kinetic_rate)
+        assert abs(supplied - kinetic_rate) <= 1e-10 * scale, (supplied, kinetic_rate)
+
+
+def test_power_balance_fails_for_the_paper_formulation():
+    """The paper's system neglects L3's axial inertia: its power balance is off (sanity check
+    that the balance above can fail)."""
+    motion = SinusoidalMotion.random(np.random.default_rng(21), frequency_range=(1.0, 3.0))
+    state = motion.state(0.4)
+    gravity = np.array([0.0, 0.0, -9.8])
+    dyn = InverseDynamics(formulation='paper')
+    result = dyn.solve(state.position, state.rotation, state.twist, state.accel)
+    supplied, kinetic_rate = _power_terms(dyn, result, state, ZERO, gravity)
+    assert abs(supplied - kinetic_rate) > 1e-6
+
+
+def stewart_closed_form(model, state, wrench, gravity):
+    """Massless legs with point joints: Σ f_j s_j = m(a_C − g) − F, Σ f_j r_j × s_j =
+    Iα + ω × Iω + c × m(a_C − g) − M (about O_P): f = J⁻ᵀ·w."""
+    p, rot = state.position, state.rotation
+    v, w, a, alpha = state.twist[:3], state.twist[3:], state.accel[:3], state.accel[3:]
+    r = model.platform_points @ rot.T                          # O_P → O_Pj, in B
+    legs = p + r - model.base_points
+    s = legs / np.linalg.norm(legs, axis=1, keepdims=True)
+    mp = model.links['MP']
+    c = rot @ mp.com
+    a_c = a + np.cross(alpha, c) + np.cross(w, np.cross(w, c))
+    inertia = rot @ np.diag(mp.inertia) @ rot.T
+    newton = mp.mass * (a_c - gravity) - wrench[:3]
+    euler = inertia @ alpha + np.cross(w, inertia @ w) + np.cross(c, mp.mass * (a_c - gravity))
+    jacobian_t = np.vstack([s.T, np.cross(r, s).T])          # 6 × 6
+    return np.linalg.solve(jacobian_t, np.concatenate([newton, euler - wrench[3:]]))
+
+
+@pytest.mark.parametrize('solver', ['gmres', 'direct'])
+def test_stewart_special_case_matches_the_closed_form(solver):
+    def stewart(d):
+        d['joints'].update(base_offset=0.0, platform_offset=0.0)
+        for name in ('L1', 'L2', 'L3', 'L4', 'L5'):
+            d['links'][name].update(mass=1e-12, inertia=[0.0, 0.0, 0.0])
+    model = model_with(stewart)
+    rng = np.random.default_rng(5)
+    motion = SinusoidalMotion.random(rng, frequency_range=(1.0, 3.0))
+    wrench = rng.uniform(-20, 20, 6) * [1, 1, 1, 0.1, 0.1, 0.1]
+    gravity = np.array([0.0, 0.0, -9.8])
+    dyn = InverseDynamics(model, solver=solver)
+    for t in (0.1, 0.9, 2.2):
+        state = motion.state(t)
+        result = dyn.solve(state.position, state.rotation, state.twist, state.accel, wrench)
+        # The legs' 1e-12 kg give at most ~1e-10 N.
+        assert_forces_close(result.actuator_forces,
+                            stewart_closed_form(model, state, wrench, gravity), 1e-10)
+
+
+@pytest.mark.parametrize('formulation', ['exact', 'paper'])
+def test_gmres_equals_direct_along_a_stream(formulation):
+    gmres = InverseDynamics(formulation=formulation, solver='gmres')
+    direct = InverseDynamics(formulation=formulation, solver='direct')
+    iterations = []
+    for t in np.arange(0, 3, 0.01):                      # warm starts in use, as in streaming
+        state = paper_state(t)
+        wrench = np.array([3 * np.sin(t), 0, -5, 0.1, 0, 0])
+        a = gmres.solve(state.position, state.rotation, state.twist, state.accel, wrench)
+        b = direct.solve(state.position, state.rotation, state.twist, state.accel, wrench)
+        np.testing.assert_allclose(a.actuator_forces, b.actuator_forces, rtol=0, atol=1e-10)
+        np.testing.assert_allclose(a.x, b.x, rtol=0, atol=1e-9 * np.max(np.abs(b.x)))
+        iterations.append(a.solver_iterations)
+    assert max(iterations) <= 20
+
+
+def test_exact_and_paper_formulations():
+    zero_izz = model_with(lambda d: d['links']['L3'].update(inertia=[8.8e-4, 8.8e-4, 0.0]))
+    largest = {}
+    for name, model in (('default', None), ('L3 Izz = 0', zero_izz)):
+        exact = InverseDynamics(model, formulation='exact', solver='direct')
+        paper = InverseDynamics(model, formulation='paper', solver='direct')
+        differences = []
+        for _, state, gravity, wrench in paper_condition(3):
+            a = exact.solve(state.position, state.rotation, state.twist, state.accel, wrench,
+                            gravity)
+            b = paper.solve(state.position, state.rotation, state.twist, state.accel, wrench,
+                            gravity)
+            differences.append(np.max(np.abs(a.actuator_forces - b.actuator_forces)))
+        largest[name] = max(differences)
+    assert largest['L3 Izz = 0'] <= 1e-11                     # the same physics
+    assert 3e-5 <= largest['default'] <= 1e-4                 # spec §5: about 5e-5 N
+    assert InverseDynamics(formulation='exact').size == 156
+    assert InverseDynamics(formulation='paper').size == 150
+
+
+def test_zero_izz_model_paper_formulation_against_the_reference():
+    zero_izz = model_with(lambda d: d['links']['L3'].update(inertia=[8.8e-4, 8.8e-4, 0.0]))
+    params = ref.spec_parameters()
+    params['links']['L3']['inertia'] = [8.8e-4, 8.8e-4, 0.0]
+    motion = SinusoidalMotion.random(np.random.default_rng(31), frequency_range=(1.5, 3.0))
+    gravity = np.array([0.0, 0.0, -9.8])
+    for formulation in ('paper', 'exact'):
+        state = motion.state(1.1)
+        result = InverseDynamics(zero_izz, formulation=formulation).solve(
+            state.position, state.rotation, state.twist, state.accel)
+        assert_forces_close(result.actuator_forces,
+                            reference_forces(state, ZERO, gravity, params), 1e-8)
+
+
+def test_joint_wrenches_in_their_frames():
+    state = paper_state(1.3)
+    result = InverseDynamics().solve(state.position, state.rotation, state.twist, state.accel)
+    joint4 = JOINT_NUMBERS.index(4)
+    # The screw's feed force is the actuator force (force z in F_4j).
+    np.testing.assert_allclose(result.joint_wrenches[:, joint4, 2], result.actuator_forces,
+                               atol=1e-12)
+    rot = result.motion.rotation[:, [0, 1, 3, 4, 5]]
+    back = (rot @ result.joint_wrenches[..., :3, None])[..., 0]
+    np.testing.assert_allclose(back, result.joint_forces, atol=1e-12)
+    # Revolute joints pass no moment about their own axis (τ = τx X + τy Y).
+    for k in (0, 1, 3, 4):
+        np.testing.assert_allclose(result.joint_wrenches[:, k, 5], 0.0, atol=1e-12)
+    # At rest the base joints carry the weight of the whole machine.
+    total_mass = 3.5 + 6 * (0.155 + 2.0 + 0.43 + 0.8 + 0.155)
+    at_rest = InverseDynamics().solve(HOME, [0, 0, 0, 1], ZERO, ZERO)
+    np.testing.assert_allclose(np.sum(at_rest.joint_forces[:, 0], axis=0),
+                               [0, 0, total_mass * 9.8], atol=1e-9)
+
+
+def test_solver_failure_is_reported_not_returned():
+    dyn = InverseDynamics(solver='direct', rtol=1e-30)
+    with pytest.raises(SolverError) as caught:
+        dyn.solve(HOME, [0, 0, 0, 1], ZERO, ZERO)
+    assert caught.value.reason == 'solver_not_converged'
+
+
+def test_force_beyond_the_plausibility_bound_is_refused():
+    with pytest.raises(SolverError) as caught:
+        InverseDynamics(max_actuator_force=10.0).solve(HOME, [0, 0, 0, 1], ZERO, ZERO)
+    assert caught.value.reason == 'force_limit'
+    assert 'leg' in str(caught.value)
+
+
+@pytest.mark.parametrize('args,reason', [
+    ((HOME, [0, 0, 0, 0], ZERO, ZERO), 'bad_quaternion'),
+    ((HOME, [0, 0, 0, 1.01], ZERO, ZERO), 'bad_quaternion'),
+    ((HOME, [0, 0, float('nan'), 1], ZERO, ZERO), 'non_finite'),
+    ((HOME, [0, 0, 0, 1], [0, 0, 0, float('inf'), 0, 0], ZERO), 'non_finite'),
+    ((HOME, [0, 0, 0, 1], ZERO, [0, 0, 0, 0, 0, float('nan')]), 'non_finite'),
+    ((HOME, [0, 0, 0, 1], ZERO, ZERO, [0, 0, 0, 0, float('nan'), 0]), 'non_finite'),
+    ((HOME, [0, 0, 0, 1], ZERO[:5], ZERO), 'bad_input'),
+])
+def test_bad_setpoints_are_typed_errors(args, reason):
+    with pytest.raises(InputError) as caught:
+        InverseDynamics().solve(*args)
+    assert caught.value.reason == reason
+
+
+def test_a_failed_setpoint_does_not_spoil_the_next():
+    dyn = InverseDynamics()
+    state = paper_state(0.5)
+    good = dyn.solve(state.position, state.rotation, state.twist, state.accel).actuator_forces
+    with pytest.raises(Exception):
+        dyn.solve([0, 0, 0.4], [0, 0, 0, 1], ZERO, ZERO)
+    again = dyn.solve(state.position, state.rotation, state.twist, state.accel).actuator_forces
+    np.testing.assert_allclose(again, good, atol=1e-10)
+
+
+def test_rotation_matrix_and_quaternion_inputs_agree():
+    from rrrp_dynamics.rotation import matrix_to_quaternion
+    rot = rpy_to_matrix(0.02, -0.03, 0.05)
+    a = InverseDynamics().solve(HOME, rot, ZERO, ZERO).actuator_forces
+    b = InverseDynamics().solve(HOME, matrix_to_quaternion(rot), ZERO, ZERO).actuator_forces
+    np.testing.assert_allclose(a, b, atol=1e-12)
+
+
+def test_paper_times_are_the_papers():
+    assert len(PAPER_TIMES) == 31 and PAPER_TIMES[0] == 0.0 and PAPER_TIMES[-1] == 3.0
