@@ -15,6 +15,7 @@ left-preconditioned with a sparse LU of a recent A (refreshed when GMRES slows d
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -35,6 +36,8 @@ JOINT_NUMBERS = (1, 2, 4, 5, 6)
 PRECONDITIONER_REFRESH_ITERATIONS = 4
 _GMRES_MAX_ITERATIONS = 60
 _LEG_LINKS = ('L1', 'L2', 'L3', 'L4', 'L5')
+#: The first link of each body of a leg (L2 and L3 form the body L_s, paper Eq. 17).
+_BODY_LINKS = [0, 1, 3, 4]
 
 
 def force_column(joint_block: int, leg: int, component: int) -> int:
@@ -96,6 +99,7 @@ class InverseDynamics:
         if not self.max_actuator_force > 0:
             raise ValueError(f'max_actuator_force must be > 0, got {max_actuator_force!r}')
         self.kinematics = LegKinematics(self.model)
+        self._no_wrench = np.zeros(6)
         self.size = 156 if formulation == 'exact' else 150
         self._build_pattern()
         links = [self.model.links[name] for name in _LEG_LINKS]
@@ -178,14 +182,18 @@ class InverseDynamics:
         O_P) that the surroundings apply ON the platform (default none); gravity: override
         of the instance's gravity.  Raises InputError, KinematicsError or SolverError.
         """
+        position = _vector(position, 3, 'position')
+        twist, accel = _vector(twist, 6, 'twist'), _vector(accel, 6, 'acceleration')
+        wrench = self._no_wrench if wrench is None else _vector(wrench, 6, 'wrench')
+        g = self.gravity if gravity is None else _vector(gravity, 3, 'gravity')
+        if not math.isfinite(position.sum() + twist.sum() + accel.sum() + wrench.sum()
+                             + g.sum()):
+            _refuse_non_finite(position=position, twist=twist, acceleration=accel,
+                               wrench=wrench, gravity=g)
         rotation = _rotation(orientation)
-        wrench = np.zeros(6) if wrench is None else _finite_vector(wrench, 6, 'wrench')
-        g = self.gravity if gravity is None else _finite_vector(gravity, 3, 'gravity')
         motion = self.kinematics.motion(position, rotation, twist, accel)
         matrix = self.assemble(motion)
-        rhs = self.right_hand_side(motion, np.asarray(position, float), rotation,
-                                   np.asarray(twist, float), np.asarray(accel, float),
-                                   wrench, g)
+        rhs = self.right_hand_side(motion, position, rotation, twist, accel, wrench, g)
         x, iterations, residual = self._solve_linear(matrix, rhs)
         return self._result(motion, x, iterations, residual)
 
@@ -214,13 +222,14 @@ class InverseDynamics:
         mp_euler = _euler_term(rotation, self._mp_inertia, w, alpha)
         force_on, moment_on = wrench[:3], wrench[3:]
         b = np.empty(self.size)
-        bodies_force = np.stack([inertial[:, 0], inertial[:, 1] + inertial[:, 2],
-                                 inertial[:, 3], inertial[:, 4]])          # (4 bodies, 6, 3)
-        bodies_moment = np.stack([moment[:, 0], moment[:, 1] + moment[:, 2], moment[:, 3],
-                                  moment[:, 4]])
-        b[:72] = bodies_force.ravel()
+        # Bodies L1, L_s = {L2, L3}, L4, L5 of every leg, rows ordered [body, leg, xyz].
+        bodies = b[:72].reshape(4, N_LEGS, 3)
+        bodies[:] = inertial[:, _BODY_LINKS].transpose(1, 0, 2)
+        bodies[1] += inertial[:, 2]
+        bodies = b[75:147].reshape(4, N_LEGS, 3)
+        bodies[:] = moment[:, _BODY_LINKS].transpose(1, 0, 2)
+        bodies[1] += moment[:, 2]
         b[72:75] = mp_inertial - force_on                                  # Eq. 20
-        b[75:147] = bodies_moment.ravel()
         b[147:150] = (mp_euler + cross(position + c, mp_inertial)
                       - cross(position, force_on) - moment_on)
         if self.formulation == 'exact':
@@ -320,22 +329,30 @@ def _euler_term(rotation, principal, omega, omega_dot):
     return (rotation @ local[..., None])[..., 0]
 
 
-def _finite_vector(value, size, name):
+def _vector(value, size, name):
     arr = np.asarray(value, dtype=float)
     if arr.shape != (size,):
         raise InputError(f'{name} must have {size} components, got shape {arr.shape}')
-    if not np.all(np.isfinite(arr)):
-        raise InputError(f'{name} has a non-finite value: {arr.tolist()}', 'non_finite')
     return arr
 
 
+def _refuse_non_finite(**fields):
+    for name, arr in fields.items():
+        if not np.all(np.isfinite(arr)):
+            raise InputError(f'{name} has a non-finite value: {arr.tolist()}', 'non_finite')
+
+
 def _rotation(orientation):
+    """A proper rotation matrix from a unit quaternion (x, y, z, w) or a rotation matrix."""
     arr = np.asarray(orientation, dtype=float)
     if arr.shape == (4,):
         return quaternion_to_matrix(arr)
     if arr.shape == (3, 3):
         if not np.all(np.isfinite(arr)):
             raise InputError('rotation matrix has a non-finite value', 'non_finite')
+        if np.max(np.abs(arr.T @ arr - np.eye(3))) > 1e-6 or np.linalg.det(arr) < 0:
+            raise InputError('rotation matrix is not a proper rotation (RᵀR ≠ I or det < 0)',
+                             'bad_rotation')
         return arr
     raise InputError(f'orientation must be a quaternion (4,) or a rotation matrix (3, 3), '
                      f'got shape {arr.shape}')

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import InputError, KinematicsError
+from .errors import KinematicsError
 from .model import N_LEGS, Model
 from .rotation import cross
 
@@ -23,6 +23,7 @@ ALPHA = np.deg2rad([0.0, 90.0, 90.0, 0.0, 90.0, 90.0])   # α_i of spec §3
 REVOLUTE = np.array([1.0, 1.0, 1.0, 0.0, 1.0, 1.0])[:, None]  # joint 4 is prismatic
 PRISMATIC = 1.0 - REVOLUTE
 ACTUATED_JOINT = 3                                          # q4, 0-based
+REVOLUTE_JOINTS = [0, 1, 2, 4, 5]
 
 #: Newton–Raphson stops when the largest pose residual (m and rad) is at most this.
 IK_TOLERANCE = 1e-12
@@ -43,7 +44,11 @@ def _rot_x(angles):
 
 @dataclass
 class LegMotion:
-    """Kinematic state of all legs for one platform state (all vectors in B)."""
+    """Kinematic state of all legs for one platform state (all vectors in B).
+
+    Per-frame arrays are indexed [leg, frame]; frame i (0..5) is F_(i+1), carried by link
+    L_(i+1) for i < 5 and by the platform for i = 5 (its centre of mass entries are unused).
+    """
 
     q: np.ndarray                 # (6, 6) joint values q1..q6 (rad, q4 in m)
     qd: np.ndarray                # (6, 6) joint rates (paper Eq. 3)
@@ -54,9 +59,9 @@ class LegMotion:
     omega_dot: np.ndarray         # (6, 6, 3) its angular acceleration (Eq. 11)
     velocity: np.ndarray          # (6, 6, 3) velocity of O_i (Eq. 10)
     acceleration: np.ndarray      # (6, 6, 3) acceleration of O_i (Eq. 12)
-    com: np.ndarray               # (6, 6, 3) centre of mass of the body carrying F_i
-    com_velocity: np.ndarray      # (6, 6, 3)
-    com_acceleration: np.ndarray  # (6, 6, 3) (Eq. 13)
+    com: np.ndarray               # (6, 5, 3) centre of mass of L1..L5
+    com_velocity: np.ndarray      # (6, 5, 3)
+    com_acceleration: np.ndarray  # (6, 5, 3) (Eq. 13)
     ik_iterations: int
     leg_condition: np.ndarray     # (6,) scaled condition number of each leg Jacobian
     platform_condition: float     # scaled condition number of the actuator Jacobian
@@ -68,48 +73,49 @@ class LegMotion:
 
 
 class LegKinematics:
-    """The six legs of one model; keeps the last IK solution as warm start."""
+    """The six legs of one model; keeps the last IK solution (with its Jacobian) as the
+    warm start of the next call."""
 
     def __init__(self, model: Model):
         self.model = model
         self._rx = _rot_x(ALPHA)                                    # (6, 3, 3)
-        self._a = np.array([0.0, model.base_offset, 0.0, 0.0, 0.0, -model.platform_offset])
-        # Link centres of mass in their own frames F_1..F_5; F_6 carries none (the platform
-        # is handled as a body of its own) — row 5 stays zero.
-        self._com_local = np.zeros((6, 3))
-        for i, name in enumerate(('L1', 'L2', 'L3', 'L4', 'L5')):
-            self._com_local[i] = model.links[name].com
+        # Link centres of mass in their own frames F_1..F_5.
+        self._com_local = np.array([model.links[name].com
+                                    for name in ('L1', 'L2', 'L3', 'L4', 'L5')])
         length = float(np.mean(model.leg_length_home))
         # Jacobians are compared dimensionless: lengths in units of the leg length.
-        self._row_scale = np.array([1 / length] * 3 + [1.0] * 3)
-        self._col_scale = np.where(REVOLUTE[:, 0] > 0, 1.0, length)
+        row_scale = np.array([1 / length] * 3 + [1.0] * 3)
+        col_scale = np.where(REVOLUTE[:, 0] > 0, 1.0, length)
+        self._jacobian_scale = row_scale[:, None] * col_scale        # D_r J D_c
+        self._inverse_scale = 1.0 / self._jacobian_scale.T           # (D_r J D_c)⁻¹ = D_c⁻¹ J⁻¹ D_r⁻¹
         self._twist_scale = np.array([1.0] * 3 + [1 / length] * 3)
-        self.q_start = model.q_home.copy()
+        self._warm = None
 
     def reset(self):
         """Forget the warm start (the next IK starts from q_home)."""
-        self.q_start = self.model.q_home.copy()
+        self._warm = None
 
     # ----- forward kinematics and the leg Jacobian ------------------------------------
     def forward(self, q):
         """Frames F_1..F_6 of every leg: rotations (6, 6, 3, 3) and origins (6, 6, 3)."""
-        theta = q * REVOLUTE[:, 0]
-        c, s = np.cos(theta), np.sin(theta)
+        c, s = np.cos(q), np.sin(q)
         rz = np.zeros(q.shape + (3, 3))
         rz[..., 0, 0], rz[..., 0, 1], rz[..., 1, 0], rz[..., 1, 1] = c, -s, s, c
         rz[..., 2, 2] = 1.0
         step = self._rx @ rz                                        # RotX(α_i)·RotZ(θ_i)
         rotation = np.empty(q.shape + (3, 3))
         origin = np.empty(q.shape + (3,))
-        r_prev, o_prev = self.model.base_frames, self.model.base_points
-        for i in range(6):
-            r_i = r_prev @ step[:, i]
-            # O_i = O_(i−1) + a_i X_(i−1) + d_i Z_i   (Eq. 1)
-            o_i = o_prev + self._a[i] * r_prev[:, :, 0]
-            if i == ACTUATED_JOINT:
-                o_i = o_i + q[:, i, None] * r_i[:, :, 2]
-            rotation[:, i], origin[:, i] = r_i, o_i
-            r_prev, o_prev = r_i, o_i
+        m = self.model
+        # Eq. 1 with the D–H table of spec §3: F_4 has the axes of F_3 (α_4 = θ_4 = 0).
+        rotation[:, 0] = m.base_frames @ step[:, 0]
+        rotation[:, 1] = rotation[:, 0] @ step[:, 1]
+        rotation[:, 2] = rotation[:, 3] = rotation[:, 1] @ step[:, 2]
+        rotation[:, 4] = rotation[:, 3] @ step[:, 4]
+        rotation[:, 5] = rotation[:, 4] @ step[:, 5]
+        origin[:, 0] = m.base_points                                # O_1 = O_Bj
+        origin[:, 1] = origin[:, 2] = m.base_points + m.base_offset * rotation[:, 0, :, 0]
+        origin[:, 3] = origin[:, 4] = origin[:, 2] + q[:, 3, None] * rotation[:, 2, :, 2]
+        origin[:, 5] = origin[:, 4] - m.platform_offset * rotation[:, 4, :, 0]
         return rotation, origin
 
     @staticmethod
@@ -128,70 +134,122 @@ class LegKinematics:
     def inverse(self, position, rotation, q_start=None):
         """Newton–Raphson on the 6-D pose residual of every leg (paper Eq. 2, analytic J).
 
-        Returns (q, frame rotations, frame origins, iterations); raises KinematicsError
-        naming the leg when a leg does not converge, converges to another branch or
-        leaves the stroke limits.
+        Starts at q_start, or else at the last solution (whose Jacobian it reuses while
+        the residual falls fast — a chord step; otherwise the Jacobian is recomputed), or
+        else at q_home.  Converged when every leg's residual is ≤ IK_TOLERANCE (m, rad).
+        Returns (q, frame rotations, frame origins, iterations); raises
+        KinematicsError naming the leg when a leg does not converge, converges to another
+        branch or leaves the stroke limits.
         """
         target_r, target_o = self._targets(position, rotation)
-        q = (self.q_start if q_start is None else q_start).copy()
-        max_rev, max_pri = IK_MAX_STEP
-        for iteration in range(IK_MAX_ITERATIONS + 1):
+        if q_start is not None or self._warm is None:
+            q = self.model.q_home if q_start is None else np.asarray(q_start, float)
             frames_r, frames_o = self.forward(q)
+            jac_inv = None
+        else:
+            q, frames_r, frames_o, jac_inv = self._warm
+        previous = np.inf
+        for iteration in range(IK_MAX_ITERATIONS + 1):
             err = self._pose_error(frames_r, frames_o, target_r, target_o)
-            size = np.max(np.abs(err), axis=1)
-            if np.all(size <= IK_TOLERANCE):
+            worst = np.max(np.abs(err))
+            if worst <= IK_TOLERANCE:
                 break
-            if iteration == IK_MAX_ITERATIONS or not np.all(np.isfinite(size)):
+            if iteration == IK_MAX_ITERATIONS or not np.isfinite(worst):
+                size = np.max(np.abs(err), axis=1)
                 leg = int(np.argmax(np.where(np.isfinite(size), size, np.inf)))
                 raise KinematicsError(
                     f'leg {leg + 1}: inverse kinematics did not converge '
                     f'(pose residual {size[leg]:.3g} after {iteration} iterations)',
                     'ik_not_converged', leg + 1)
-            try:
-                step = np.linalg.solve(self.leg_jacobian(frames_r, frames_o),
-                                       err[..., None])[..., 0]
-            except np.linalg.LinAlgError:
-                raise KinematicsError('inverse kinematics met a singular leg Jacobian',
-                                      'leg_singularity') from None
-            # Shorten steps that are too long to trust (far from the solution).
-            ratio = np.maximum(np.max(np.abs(step * REVOLUTE[:, 0]), axis=1) / max_rev,
-                               np.abs(step[:, ACTUATED_JOINT]) / max_pri)
-            q = q + step / np.maximum(ratio, 1.0)[:, None]
+            if jac_inv is None or worst > 1e-2 * previous:     # slow: a fresh Jacobian
+                jac_inv = self._inverse_jacobian(frames_r, frames_o)
+            step = (jac_inv @ err[..., None])[..., 0]
+            if worst > 1e-3:                      # far away: shorten steps too long to trust
+                max_rev, max_pri = IK_MAX_STEP
+                ratio = np.maximum(np.max(np.abs(step * REVOLUTE[:, 0]), axis=1) / max_rev,
+                                   np.abs(step[:, ACTUATED_JOINT]) / max_pri)
+                step = step / np.maximum(ratio, 1.0)[:, None]
+            q = q + step
+            frames_r, frames_o = self.forward(q)
+            previous = worst
         self._check_branch(q)
         return q, frames_r, frames_o, iteration
 
     @staticmethod
+    def _inverse_jacobian(frames_r, frames_o):
+        try:
+            return np.linalg.inv(LegKinematics.leg_jacobian(frames_r, frames_o))
+        except np.linalg.LinAlgError:
+            raise KinematicsError('inverse kinematics met a singular leg Jacobian',
+                                  'leg_singularity') from None
+
+    @staticmethod
     def _pose_error(frames_r, frames_o, target_r, target_o):
         """[position error; rotation error] of frame 6 against P_j, (6, 6), in B."""
-        r_err = target_r @ frames_r[:, 5].transpose(0, 2, 1)       # R_target · R_6ᵀ
-        rot = 0.5 * np.stack([r_err[:, 2, 1] - r_err[:, 1, 2],
-                              r_err[:, 0, 2] - r_err[:, 2, 0],
-                              r_err[:, 1, 0] - r_err[:, 0, 1]], axis=1)
-        return np.concatenate([target_o - frames_o[:, 5], rot], axis=1)
+        r_err = target_r @ np.swapaxes(frames_r[:, 5], 1, 2)        # R_target · R_6ᵀ
+        skew_part = r_err - np.swapaxes(r_err, 1, 2)
+        err = np.empty((N_LEGS, 6))
+        err[:, :3] = target_o - frames_o[:, 5]
+        err[:, 3:] = 0.5 * skew_part[:, [2, 0, 1], [1, 2, 0]]
+        return err
 
     def _check_branch(self, q):
         """The solution must be the branch continuous with q_home, inside the stroke."""
-        wrapped = (q - self.model.q_home + np.pi) % (2 * np.pi) - np.pi
-        off_branch = np.abs(wrapped[:, [0, 1, 2, 4, 5]]) >= np.pi / 2
-        if np.any(off_branch):
-            leg = int(np.argmax(np.any(off_branch, axis=1)))
-            raise KinematicsError(
-                f'leg {leg + 1}: inverse kinematics reached another solution branch '
-                f'(q = {np.round(q[leg], 4).tolist()})', 'ik_not_converged', leg + 1)
+        offset = q - self.model.q_home
+        if np.max(np.abs(offset[:, REVOLUTE_JOINTS])) >= np.pi / 2:
+            wrapped = (offset[:, REVOLUTE_JOINTS] + np.pi) % (2 * np.pi) - np.pi
+            off_branch = np.abs(wrapped) >= np.pi / 2
+            if np.any(off_branch):
+                leg = int(np.argmax(np.any(off_branch, axis=1)))
+                raise KinematicsError(
+                    f'leg {leg + 1}: inverse kinematics reached another solution branch '
+                    f'(q = {np.round(q[leg], 4).tolist()})', 'ik_not_converged', leg + 1)
         low, high = self.model.stroke
         q4 = q[:, ACTUATED_JOINT]
-        outside = (q4 < low) | (q4 > high)
-        if np.any(outside):
-            leg = int(np.argmax(outside))
+        if not low <= np.min(q4) or not np.max(q4) <= high:
+            leg = int(np.argmax((q4 < low) | (q4 > high)))
             raise KinematicsError(
                 f'leg {leg + 1}: actuator stroke q4 = {q4[leg]:.6f} m outside '
                 f'[{low}, {high}] m', 'stroke_limit', leg + 1)
 
     # ----- velocities and accelerations -----------------------------------------------
+    def motion(self, position, rotation, twist, accel, q_start=None) -> LegMotion:
+        """IK, joint rates/accelerations and every link's motion for one platform state.
+
+        position: O_P in B (3,); rotation: R of P in B (3, 3); twist: (v of O_P, ω) (6,);
+        accel: (a of O_P, α) (6,), all in B, float arrays already validated (finite, a
+        proper rotation) — InverseDynamics.solve does that.  On success the solution
+        becomes the warm start of the next call.
+        """
+        q, rot, org, iterations = self.inverse(position, rotation, q_start)
+        jac = self.leg_jacobian(rot, org)
+        try:
+            jac_inv = np.linalg.inv(jac)
+        except np.linalg.LinAlgError:
+            jac_inv = np.full_like(jac, np.inf)
+        leg_condition = self._condition(jac * self._jacobian_scale,
+                                        jac_inv * self._inverse_scale)
+        singular = ~(leg_condition <= SINGULARITY_CONDITION)
+        if np.any(singular):
+            leg = int(np.argmax(singular))
+            raise KinematicsError(f'leg {leg + 1}: at a leg singularity (condition number '
+                                  f'{leg_condition[leg]:.3g})', 'leg_singularity', leg + 1)
+        lever = org[:, 5] - position                                # r from O_P to O_Pj
+        platform_condition = self._platform_condition(jac_inv, lever)
+        if not platform_condition <= SINGULARITY_CONDITION:
+            raise KinematicsError(f'platform at a singular configuration (actuator Jacobian '
+                                  f'condition number {platform_condition:.3g})',
+                                  'platform_singularity')
+        motion = self._rates(q, rot, org, jac_inv, lever, twist, accel)
+        motion.ik_iterations = iterations
+        motion.leg_condition, motion.platform_condition = leg_condition, platform_condition
+        self._warm = (q, rot, org, jac_inv)
+        return motion
+
     @staticmethod
     def _chain_rates(z, origin, rates):
-        """J·rates at every frame: angular (Eq. 9) and linear rates of every O_i (Eq. 10).
-
+        """J·rates at every frame: angular (Eq. 9) and linear rates of every O_i (Eq. 10),
+        the recursion summed along the chain:
         ω_i = Σ_{k≤i} θ̇_k Z_k;  v_i = Σ_{k≤i} θ̇_k Z_k × (O_i − O_k) + ḋ_k Z_k.
         """
         u = rates[..., None] * z
@@ -201,32 +259,15 @@ class LegKinematics:
                   + np.cumsum(PRISMATIC * u, axis=1))
         return u, w, omega, linear
 
-    def motion(self, position, rotation, twist, accel, q_start=None) -> LegMotion:
-        """IK, joint rates/accelerations and every link's motion for one platform state.
-
-        position: O_P in B (3,); rotation: R of P in B (3, 3); twist: (v of O_P, ω) (6,);
-        accel: (a of O_P, α) (6,), all in B.  On success the solution becomes the warm
-        start of the next call.
-        """
-        position, rotation, twist, accel = _checked(position, rotation, twist, accel)
-        q, rot, org, iterations = self.inverse(position, rotation, q_start)
-        jac = self.leg_jacobian(rot, org)
-        rs, cs = self._row_scale, self._col_scale
-        try:
-            jac_inv = np.linalg.inv(jac)
-        except np.linalg.LinAlgError:
-            jac_inv = np.full_like(jac, np.inf)
-        leg_condition = self._condition(jac * rs[:, None] * cs, jac_inv / cs[:, None] / rs)
-        singular = ~(leg_condition <= SINGULARITY_CONDITION)
-        if np.any(singular):
-            leg = int(np.argmax(singular))
-            raise KinematicsError(f'leg {leg + 1}: at a leg singularity (condition number '
-                                  f'{leg_condition[leg]:.3g})', 'leg_singularity', leg + 1)
+    def _rates(self, q, rot, org, jac_inv, lever, twist, accel) -> LegMotion:
+        """Joint rates (Eq. 3) and accelerations (Eq. 5), every origin's velocity and
+        acceleration, every link's angular velocity and acceleration (Eqs. 9–12) and
+        centre-of-mass motion (Eq. 13)."""
         v, w_p, a, alpha = twist[:3], twist[3:], accel[:3], accel[3:]
-        lever = org[:, 5] - position                                # r from O_P to O_Pj
-        # Paper Eq. 3: q̇ = J⁻¹·(velocity of O_Pj, ω).
-        end_twist = np.concatenate([v + cross(w_p, lever), np.broadcast_to(w_p, (6, 3))], 1)
-        qd = (jac_inv @ end_twist[..., None])[..., 0]
+        end = np.empty((N_LEGS, 6))
+        end[:, :3] = v + cross(w_p, lever)
+        end[:, 3:] = w_p
+        qd = (jac_inv @ end[..., None])[..., 0]                    # Eq. 3
         z = rot[..., 2]
         u, w, omega, vel = self._chain_rates(z, org, qd)
         # Bias accelerations (q̈ = 0): ẇ_k = ω_(k−1) × θ̇_k Z_k (Eq. 11), and for the screw
@@ -237,31 +278,28 @@ class LegKinematics:
         acc_bias = (cross(alpha_bias, org) - np.cumsum(cross(wdot, org), axis=1)
                     + cross(omega, vel) - np.cumsum(cross(w, vel), axis=1)
                     + np.cumsum(PRISMATIC * du, axis=1))
-        # Paper Eq. 5: q̈ = J⁻¹·(acceleration of O_Pj, α) − J⁻¹·J̇·q̇.
-        end_acc = a + cross(alpha, lever) + cross(w_p, cross(w_p, lever))
-        rhs = np.concatenate([end_acc - acc_bias[:, 5], alpha - alpha_bias[:, 5]], axis=1)
-        qdd = (jac_inv @ rhs[..., None])[..., 0]
+        # Eq. 5: q̈ = J⁻¹·((acceleration of O_Pj, α) − J̇·q̇).
+        end[:, :3] = (a + cross(alpha, lever) + cross(w_p, cross(w_p, lever))
+                      - acc_bias[:, 5])
+        end[:, 3:] = alpha - alpha_bias[:, 5]
+        qdd = (jac_inv @ end[..., None])[..., 0]
         _, _, alpha_q, acc_q = self._chain_rates(z, org, qdd)
         omega_dot, acc = alpha_bias + alpha_q, acc_bias + acc_q
-        # Centres of mass (Eq. 13): c = R·c_local, a_C = a_O + ω̇ × c + ω × (ω × c).
-        c = (rot @ self._com_local[:, :, None])[..., 0]
-        com_vel = vel + cross(omega, c)
-        com_acc = acc + cross(omega_dot, c) + cross(omega, cross(omega, c))
-        platform_condition = self._platform_condition(jac_inv, lever)
-        if not platform_condition <= SINGULARITY_CONDITION:
-            raise KinematicsError(f'platform at a singular configuration (actuator Jacobian '
-                                  f'condition number {platform_condition:.3g})',
-                                  'platform_singularity')
-        self.q_start = q
-        return LegMotion(q, qd, qdd, rot, org, omega, omega_dot, vel, acc, org + c, com_vel,
-                         com_acc, iterations, leg_condition, platform_condition)
+        # Centres of mass of L1..L5 (Eq. 13): c = R·c_local, a_C = a_O + ω̇ × c + ω × (ω × c).
+        c = (rot[:, :5] @ self._com_local[:, :, None])[..., 0]
+        w5 = omega[:, :5]
+        wc = cross(w5, c)
+        com_vel = vel[:, :5] + wc
+        com_acc = acc[:, :5] + cross(omega_dot[:, :5], c) + cross(w5, wc)
+        return LegMotion(q, qd, qdd, rot, org, omega, omega_dot, vel, acc, org[:, :5] + c,
+                         com_vel, com_acc, 0, None, 0.0)
 
     @staticmethod
     def _condition(matrix, inverse):
         """Frobenius-norm condition number (invariant to rotations of B), over the last two
         axes."""
-        return np.sqrt(np.sum(matrix * matrix, axis=(-2, -1))
-                       * np.sum(inverse * inverse, axis=(-2, -1)))
+        return np.sqrt(np.einsum('...ij,...ij->...', matrix, matrix)
+                       * np.einsum('...ij,...ij->...', inverse, inverse))
 
     def _platform_condition(self, jac_inv, lever):
         """Condition of the actuator Jacobian J_a (q̇4 = J_a·[v; ω]) scaled to leg length."""
@@ -273,20 +311,3 @@ class LegKinematics:
         except np.linalg.LinAlgError:
             return float('inf')
         return float(self._condition(j_a, inverse))
-
-
-def _checked(position, rotation, twist, accel):
-    """Shapes and finiteness of one platform state (rotation: a rotation matrix)."""
-    out = []
-    for name, value, shape in (('position', position, (3,)), ('rotation', rotation, (3, 3)),
-                               ('twist', twist, (6,)), ('acceleration', accel, (6,))):
-        arr = np.asarray(value, dtype=float)
-        if arr.shape != shape:
-            raise InputError(f'{name} must have shape {shape}, got {arr.shape}')
-        if not np.all(np.isfinite(arr)):
-            raise InputError(f'{name} has a non-finite value: {arr.tolist()}', 'non_finite')
-        out.append(arr)
-    rot = out[1]
-    if np.max(np.abs(rot.T @ rot - np.eye(3))) > 1e-6 or np.linalg.det(rot) < 0:
-        raise InputError('rotation is not a proper rotation matrix', 'bad_quaternion')
-    return out

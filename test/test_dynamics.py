@@ -267,6 +267,11 @@ def test_force_beyond_the_plausibility_bound_is_refused():
     ((HOME, [0, 0, 0, 1], ZERO, [0, 0, 0, 0, 0, float('nan')]), 'non_finite'),
     ((HOME, [0, 0, 0, 1], ZERO, ZERO, [0, 0, 0, 0, float('nan'), 0]), 'non_finite'),
     ((HOME, [0, 0, 0, 1], ZERO[:5], ZERO), 'bad_input'),
+    (([0, 0.295], [0, 0, 0, 1], ZERO, ZERO), 'bad_input'),
+    ((HOME, 2 * np.eye(3), ZERO, ZERO), 'bad_rotation'),
+    ((HOME, -np.eye(3), ZERO, ZERO), 'bad_rotation'),
+    ((HOME, np.full((3, 3), np.nan), ZERO, ZERO), 'non_finite'),
+    ((HOME, [0, 0, 0, 1], ZERO, ZERO, None, [0, 0, float('inf')]), 'non_finite'),
 ])
 def test_bad_setpoints_are_typed_errors(args, reason):
     with pytest.raises(InputError) as caught:
