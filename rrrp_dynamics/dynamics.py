@@ -194,8 +194,8 @@ class InverseDynamics:
         motion = self.kinematics.motion(position, rotation, twist, accel)
         matrix = self.assemble(motion)
         rhs = self.right_hand_side(motion, position, rotation, twist, accel, wrench, g)
-        x, iterations, residual = self._solve_linear(matrix, rhs)
-        return self._result(motion, x, iterations, residual)
+        x, iterations, residual = self.solve_linear(matrix, rhs)
+        return self.result(motion, x, iterations, residual)
 
     def assemble(self, motion: LegMotion):
         """A of Eq. 22 for this configuration (the instance's matrix, refilled in place)."""
@@ -240,7 +240,8 @@ class InverseDynamics:
         return b
 
     # ----- linear solvers --------------------------------------------------------------
-    def _solve_linear(self, matrix, rhs):
+    def solve_linear(self, matrix, rhs):
+        """x of A·x = b with the configured solver: (x, iterations, relative residual)."""
         b_norm = float(np.linalg.norm(rhs))
         if b_norm == 0.0:
             return np.zeros(self.size), 0, 0.0
@@ -280,7 +281,8 @@ class InverseDynamics:
         return x, iterations
 
     # ----- results ---------------------------------------------------------------------
-    def _result(self, motion, x, iterations, residual):
+    def result(self, motion, x, iterations, residual) -> DynamicsResult:
+        """Actuator forces, joint wrenches and figures from a solution x."""
         forces = x[:90].reshape(5, N_LEGS, 3).transpose(1, 0, 2)             # (6, 5, 3)
         components = x[90:150].reshape(5, N_LEGS, 2).transpose(1, 0, 2)      # (6, 5, 2)
         axes = motion.rotation[:, list(JOINT_FRAMES)]                        # (6, 5, 3, 3)

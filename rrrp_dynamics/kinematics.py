@@ -34,14 +34,6 @@ IK_MAX_STEP = (0.3, 0.03)
 SINGULARITY_CONDITION = 1e6
 
 
-def _rot_x(angles):
-    c, s = np.cos(angles), np.sin(angles)
-    m = np.zeros(np.shape(angles) + (3, 3))
-    m[..., 0, 0] = 1.0
-    m[..., 1, 1], m[..., 1, 2], m[..., 2, 1], m[..., 2, 2] = c, -s, s, c
-    return m
-
-
 @dataclass
 class LegMotion:
     """Kinematic state of all legs for one platform state (all vectors in B).
@@ -78,7 +70,18 @@ class LegKinematics:
 
     def __init__(self, model: Model):
         self.model = model
-        self._rx = _rot_x(ALPHA)                                    # (6, 3, 3)
+        # RotX(α_i)·RotZ(θ_i) = fixed + cos θ_i·A + sin θ_i·B (identity for the screw).
+        ca, sa = np.cos(ALPHA), np.sin(ALPHA)
+        self._step_cos = np.zeros((6, 3, 3))
+        self._step_sin = np.zeros((6, 3, 3))
+        self._step_fixed = np.zeros((6, 3, 3))
+        for i in range(6):
+            if REVOLUTE[i, 0]:
+                self._step_cos[i] = [[1, 0, 0], [0, ca[i], 0], [0, sa[i], 0]]
+                self._step_sin[i] = [[0, -1, 0], [ca[i], 0, 0], [sa[i], 0, 0]]
+                self._step_fixed[i] = [[0, 0, 0], [0, 0, -sa[i]], [0, 0, ca[i]]]
+            else:
+                self._step_fixed[i] = np.eye(3)
         # Link centres of mass in their own frames F_1..F_5.
         self._com_local = np.array([model.links[name].com
                                     for name in ('L1', 'L2', 'L3', 'L4', 'L5')])
@@ -98,25 +101,23 @@ class LegKinematics:
     # ----- forward kinematics and the leg Jacobian ------------------------------------
     def forward(self, q):
         """Frames F_1..F_6 of every leg: rotations (6, 6, 3, 3) and origins (6, 6, 3)."""
-        c, s = np.cos(q), np.sin(q)
-        rz = np.zeros(q.shape + (3, 3))
-        rz[..., 0, 0], rz[..., 0, 1], rz[..., 1, 0], rz[..., 1, 1] = c, -s, s, c
-        rz[..., 2, 2] = 1.0
-        step = self._rx @ rz                                        # RotX(α_i)·RotZ(θ_i)
-        rotation = np.empty(q.shape + (3, 3))
-        origin = np.empty(q.shape + (3,))
+        c, s = np.cos(q)[..., None, None], np.sin(q)[..., None, None]
+        step = self._step_fixed + c * self._step_cos + s * self._step_sin   # RotX(α)·RotZ(θ)
         m = self.model
-        # Eq. 1 with the D–H table of spec §3: F_4 has the axes of F_3 (α_4 = θ_4 = 0).
-        rotation[:, 0] = m.base_frames @ step[:, 0]
-        rotation[:, 1] = rotation[:, 0] @ step[:, 1]
-        rotation[:, 2] = rotation[:, 3] = rotation[:, 1] @ step[:, 2]
-        rotation[:, 4] = rotation[:, 3] @ step[:, 4]
-        rotation[:, 5] = rotation[:, 4] @ step[:, 5]
-        origin[:, 0] = m.base_points                                # O_1 = O_Bj
-        origin[:, 1] = origin[:, 2] = m.base_points + m.base_offset * rotation[:, 0, :, 0]
-        origin[:, 3] = origin[:, 4] = origin[:, 2] + q[:, 3, None] * rotation[:, 2, :, 2]
-        origin[:, 5] = origin[:, 4] - m.platform_offset * rotation[:, 4, :, 0]
-        return rotation, origin
+        # Eq. 1 with the D–H table of spec §3; stored frame-major, returned leg-major.
+        rot = np.empty((6, N_LEGS, 3, 3))
+        org = np.empty((6, N_LEGS, 3))
+        np.matmul(m.base_frames, step[:, 0], out=rot[0])
+        np.matmul(rot[0], step[:, 1], out=rot[1])
+        np.matmul(rot[1], step[:, 2], out=rot[2])
+        rot[3] = rot[2]                                             # α_4 = θ_4 = 0
+        np.matmul(rot[3], step[:, 4], out=rot[4])
+        np.matmul(rot[4], step[:, 5], out=rot[5])
+        org[0] = m.base_points                                      # O_1 = O_Bj
+        org[1] = org[2] = m.base_points + m.base_offset * rot[0, :, :, 0]    # a_2 = U_b
+        org[3] = org[4] = org[2] + q[:, 3, None] * rot[2, :, :, 2]           # d_4 = q4
+        org[5] = org[4] - m.platform_offset * rot[4, :, :, 0]               # a_6 = −U_p
+        return rot.transpose(1, 0, 2, 3), org.transpose(1, 0, 2)
 
     @staticmethod
     def leg_jacobian(rotation, origin):
@@ -221,7 +222,13 @@ class LegKinematics:
         proper rotation) — InverseDynamics.solve does that.  On success the solution
         becomes the warm start of the next call.
         """
-        q, rot, org, iterations = self.inverse(position, rotation, q_start)
+        solution = self.inverse(position, rotation, q_start)
+        return self.link_motion(solution, position, twist, accel)
+
+    def link_motion(self, solution, position, twist, accel) -> LegMotion:
+        """Everything after the IK: conditioning checks, joint rates and accelerations,
+        link motion; ``solution`` is what ``inverse`` returned for this pose."""
+        q, rot, org, iterations = solution
         jac = self.leg_jacobian(rot, org)
         try:
             jac_inv = np.linalg.inv(jac)
@@ -247,43 +254,44 @@ class LegKinematics:
         return motion
 
     @staticmethod
-    def _chain_rates(z, origin, rates):
-        """J·rates at every frame: angular (Eq. 9) and linear rates of every O_i (Eq. 10),
-        the recursion summed along the chain:
-        ω_i = Σ_{k≤i} θ̇_k Z_k;  v_i = Σ_{k≤i} θ̇_k Z_k × (O_i − O_k) + ḋ_k Z_k.
-        """
+    def _chain_rates(z, segments, rates):
+        """J·rates at every frame (Eqs. 9–10): ω_i = Σ_{k≤i} θ̇_k Z_k, and the linear rate of
+        every origin.  The chain has three links of non-zero length — O_1→O_2 (U_b),
+        O_3→O_4 (the screw, q4) and O_5→O_6 (U_p) — so v_2 = v_3 = ω_1 × r_12,
+        v_4 = v_5 = v_3 + ω_3 × r_34 + ḋ_4 Z_4, v_6 = v_5 + ω_5 × r_56 (v_1 = 0).
+        Returns (Z·rates, angular (6, 6, 3), linear (6, 6, 3), ω × r of the segments)."""
         u = rates[..., None] * z
-        w = REVOLUTE * u
-        omega = np.cumsum(w, axis=1)
-        linear = (cross(omega, origin) - np.cumsum(cross(w, origin), axis=1)
-                  + np.cumsum(PRISMATIC * u, axis=1))
-        return u, w, omega, linear
+        angular = np.add.accumulate(REVOLUTE * u, axis=1)
+        swing = cross(angular[:, 0::2], segments)                   # ω_1, ω_3, ω_5 × r
+        step = swing.copy()
+        step[:, 1] += u[:, ACTUATED_JOINT]
+        return u, angular, _spread(np.add.accumulate(step, axis=1)), swing
 
     def _rates(self, q, rot, org, jac_inv, lever, twist, accel) -> LegMotion:
         """Joint rates (Eq. 3) and accelerations (Eq. 5), every origin's velocity and
         acceleration, every link's angular velocity and acceleration (Eqs. 9–12) and
         centre-of-mass motion (Eq. 13)."""
         v, w_p, a, alpha = twist[:3], twist[3:], accel[:3], accel[3:]
+        z = rot[..., 2]
+        segments = org[:, 1::2] - org[:, 0::2]                      # r_12, r_34, r_56
         end = np.empty((N_LEGS, 6))
-        end[:, :3] = v + cross(w_p, lever)
+        w_lever = cross(w_p, lever)
+        end[:, :3] = v + w_lever
         end[:, 3:] = w_p
         qd = (jac_inv @ end[..., None])[..., 0]                    # Eq. 3
-        z = rot[..., 2]
-        u, w, omega, vel = self._chain_rates(z, org, qd)
-        # Bias accelerations (q̈ = 0): ẇ_k = ω_(k−1) × θ̇_k Z_k (Eq. 11), and for the screw
-        # 2ḋ ω × Z (Eq. 12) — one ḋ ω × Z from Ż_4, one from the lever rate.
-        du = cross(omega - w, u)
-        wdot = REVOLUTE * du
-        alpha_bias = np.cumsum(wdot, axis=1)
-        acc_bias = (cross(alpha_bias, org) - np.cumsum(cross(wdot, org), axis=1)
-                    + cross(omega, vel) - np.cumsum(cross(w, vel), axis=1)
-                    + np.cumsum(PRISMATIC * du, axis=1))
+        u, omega, vel, swing = self._chain_rates(z, segments, qd)
+        # Bias accelerations (q̈ = 0): ω̇_i = Σ ω_(k−1) × θ̇_k Z_k (Eq. 11); Eq. 12 along the
+        # three segments, with the screw's Coriolis term 2ḋ_4 ω_3 × Z_4.
+        w_rev = REVOLUTE * u
+        alpha_bias = np.add.accumulate(cross(omega - w_rev, w_rev), axis=1)
+        step = cross(alpha_bias[:, 0::2], segments) + cross(omega[:, 0::2], swing)
+        step[:, 1] += 2 * cross(omega[:, 2], u[:, ACTUATED_JOINT])
+        acc_bias = _spread(np.add.accumulate(step, axis=1))
         # Eq. 5: q̈ = J⁻¹·((acceleration of O_Pj, α) − J̇·q̇).
-        end[:, :3] = (a + cross(alpha, lever) + cross(w_p, cross(w_p, lever))
-                      - acc_bias[:, 5])
+        end[:, :3] = a + cross(alpha, lever) + cross(w_p, w_lever) - acc_bias[:, 5]
         end[:, 3:] = alpha - alpha_bias[:, 5]
         qdd = (jac_inv @ end[..., None])[..., 0]
-        _, _, alpha_q, acc_q = self._chain_rates(z, org, qdd)
+        _, alpha_q, acc_q, _ = self._chain_rates(z, segments, qdd)
         omega_dot, acc = alpha_bias + alpha_q, acc_bias + acc_q
         # Centres of mass of L1..L5 (Eq. 13): c = R·c_local, a_C = a_O + ω̇ × c + ω × (ω × c).
         c = (rot[:, :5] @ self._com_local[:, :, None])[..., 0]
@@ -311,3 +319,13 @@ class LegKinematics:
         except np.linalg.LinAlgError:
             return float('inf')
         return float(self._condition(j_a, inverse))
+
+
+def _spread(segment_values):
+    """Per-frame values from the cumulative values after the three segments:
+    frames (O_1, O_2, O_3, O_4, O_5, O_6) get (0, s_1, s_1, s_2, s_2, s_3)."""
+    out = np.empty((N_LEGS, 6, 3))
+    out[:, 0] = 0.0
+    out[:, 1::2] = segment_values
+    out[:, 2::2] = segment_values[:, :2]
+    return out
