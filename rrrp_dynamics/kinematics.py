@@ -2,8 +2,9 @@
 
 A leg is the modified D–H chain of spec §3 (paper Eq. 1): frame F_i = F_(i−1)·T_i with
 T_i = RotX(α_i)·TransX(a_i)·RotZ(θ_i)·TransZ(d_i), F_0 = B_j, and the loop closes when
-F_6 = P_j (paper Eqs. 29–31).  Arrays are indexed [leg, joint, ...] with joints 0..5 for
+F_6 = P_j (paper Eqs. 29–31).  Arrays are indexed [..., leg, joint, ...] with joints 0..5 for
 joints 1..6; frame i of a leg is attached to link L_i (F_6 = P_j is fixed in the platform).
+The leading ``...`` is empty for one setpoint and (N,) for a batch of N setpoints.
 
 ``LegKinematics.motion`` is the whole kinematic front end of the dynamics: inverse
 kinematics by Newton–Raphson (paper Eq. 2), joint rates and accelerations (Eqs. 3–5) and the
@@ -21,9 +22,8 @@ from .rotation import cross
 
 ALPHA = np.deg2rad([0.0, 90.0, 90.0, 0.0, 90.0, 90.0])   # α_i of spec §3
 REVOLUTE = np.array([1.0, 1.0, 1.0, 0.0, 1.0, 1.0])[:, None]  # joint 4 is prismatic
-PRISMATIC = 1.0 - REVOLUTE
 ACTUATED_JOINT = 3                                          # q4, 0-based
-REVOLUTE_JOINTS = [0, 1, 2, 4, 5]
+REVOLUTE_WEIGHT = REVOLUTE[:, 0]
 
 #: Newton–Raphson stops when the largest pose residual (m and rad) is at most this.
 IK_TOLERANCE = 1e-12
@@ -38,8 +38,8 @@ SINGULARITY_CONDITION = 1e6
 class LegMotion:
     """Kinematic state of all legs for one platform state (all vectors in B).
 
-    Per-frame arrays are indexed [leg, frame]; frame i (0..5) is F_(i+1), carried by link
-    L_(i+1) for i < 5 and by the platform for i = 5 (its centre of mass entries are unused).
+    Per-frame arrays are indexed [..., leg, frame]; frame i (0..5) is F_(i+1), carried by
+    link L_(i+1) for i < 5 and by the platform for i = 5.
     """
 
     q: np.ndarray                 # (6, 6) joint values q1..q6 (rad, q4 in m)
@@ -90,7 +90,7 @@ class LegKinematics:
         row_scale = np.array([1 / length] * 3 + [1.0] * 3)
         col_scale = np.where(REVOLUTE[:, 0] > 0, 1.0, length)
         self._jacobian_scale = row_scale[:, None] * col_scale        # D_r J D_c
-        self._inverse_scale = 1.0 / self._jacobian_scale.T           # (D_r J D_c)⁻¹ = D_c⁻¹ J⁻¹ D_r⁻¹
+        self._inverse_scale = 1.0 / self._jacobian_scale.T           # D_c⁻¹ J⁻¹ D_r⁻¹
         self._twist_scale = np.array([1.0] * 3 + [1 / length] * 3)
         self._warm = None
 
@@ -100,37 +100,41 @@ class LegKinematics:
 
     # ----- forward kinematics and the leg Jacobian ------------------------------------
     def forward(self, q):
-        """Frames F_1..F_6 of every leg: rotations (6, 6, 3, 3) and origins (6, 6, 3)."""
+        """Frames F_1..F_6 of every leg: rotations (..., 6, 6, 3, 3), origins (..., 6, 6, 3)."""
         c, s = np.cos(q)[..., None, None], np.sin(q)[..., None, None]
         step = self._step_fixed + c * self._step_cos + s * self._step_sin   # RotX(α)·RotZ(θ)
         m = self.model
+        batch = q.shape[:-2]
         # Eq. 1 with the D–H table of spec §3; stored frame-major, returned leg-major.
-        rot = np.empty((6, N_LEGS, 3, 3))
-        org = np.empty((6, N_LEGS, 3))
-        np.matmul(m.base_frames, step[:, 0], out=rot[0])
-        np.matmul(rot[0], step[:, 1], out=rot[1])
-        np.matmul(rot[1], step[:, 2], out=rot[2])
+        rot = np.empty((6,) + batch + (N_LEGS, 3, 3))
+        org = np.empty((6,) + batch + (N_LEGS, 3))
+        np.matmul(m.base_frames, step[..., 0, :, :], out=rot[0])
+        np.matmul(rot[0], step[..., 1, :, :], out=rot[1])
+        np.matmul(rot[1], step[..., 2, :, :], out=rot[2])
         rot[3] = rot[2]                                             # α_4 = θ_4 = 0
-        np.matmul(rot[3], step[:, 4], out=rot[4])
-        np.matmul(rot[4], step[:, 5], out=rot[5])
+        np.matmul(rot[3], step[..., 4, :, :], out=rot[4])
+        np.matmul(rot[4], step[..., 5, :, :], out=rot[5])
         org[0] = m.base_points                                      # O_1 = O_Bj
-        org[1] = org[2] = m.base_points + m.base_offset * rot[0, :, :, 0]    # a_2 = U_b
-        org[3] = org[4] = org[2] + q[:, 3, None] * rot[2, :, :, 2]           # d_4 = q4
-        org[5] = org[4] - m.platform_offset * rot[4, :, :, 0]               # a_6 = −U_p
-        return rot.transpose(1, 0, 2, 3), org.transpose(1, 0, 2)
+        org[1] = org[2] = m.base_points + m.base_offset * rot[0][..., 0]      # a_2 = U_b
+        org[3] = org[4] = org[2] + q[..., 3, None] * rot[2][..., 2]           # d_4 = q4
+        org[5] = org[4] - m.platform_offset * rot[4][..., 0]                 # a_6 = −U_p
+        return np.moveaxis(rot, 0, -3), np.moveaxis(org, 0, -2)
 
     @staticmethod
     def leg_jacobian(rotation, origin):
-        """Geometric Jacobian of each leg at O_6 in B: [v_6; ω_6] = J q̇, shape (6, 6, 6)."""
+        """Geometric Jacobian of each leg at O_6 in B: [v_6; ω_6] = J q̇, (..., 6, 6, 6)."""
         z = rotation[..., 2]
-        lever = origin[:, 5:6, :] - origin
-        linear = REVOLUTE * cross(z, lever) + PRISMATIC * z
-        return np.concatenate([linear, REVOLUTE * z], axis=2).transpose(0, 2, 1)
+        lever = origin[..., 5:6, :] - origin
+        linear = REVOLUTE * cross(z, lever) + (1.0 - REVOLUTE) * z
+        return np.swapaxes(np.concatenate([linear, REVOLUTE * z], axis=-1), -1, -2)
 
     # ----- inverse kinematics ----------------------------------------------------------
     def _targets(self, position, rotation):
+        """P_j in B: rotations (..., 6, 3, 3) and origins O_Pj (..., 6, 3)."""
         m = self.model
-        return rotation @ m.platform_frames, position + m.platform_points @ rotation.T
+        rotation = rotation[..., None, :, :]
+        return (rotation @ m.platform_frames,
+                position[..., None, :] + (rotation @ m.platform_points[:, :, None])[..., 0])
 
     def inverse(self, position, rotation, q_start=None):
         """Newton–Raphson on the 6-D pose residual of every leg (paper Eq. 2, analytic J).
@@ -140,11 +144,13 @@ class LegKinematics:
         else at q_home.  Converged when every leg's residual is ≤ IK_TOLERANCE (m, rad).
         Returns (q, frame rotations, frame origins, iterations); raises
         KinematicsError naming the leg when a leg does not converge, converges to another
-        branch or leaves the stroke limits.
+        branch or leaves the stroke limits.  A batch (leading axis) never warm-starts.
         """
         target_r, target_o = self._targets(position, rotation)
-        if q_start is not None or self._warm is None:
-            q = self.model.q_home if q_start is None else np.asarray(q_start, float)
+        batch = np.shape(position)[:-1]
+        if q_start is not None or self._warm is None or batch:
+            q = np.broadcast_to(self.model.q_home if q_start is None else q_start,
+                                batch + (N_LEGS, 6))
             frames_r, frames_o = self.forward(q)
             jac_inv = None
         else:
@@ -156,20 +162,21 @@ class LegKinematics:
             if worst <= IK_TOLERANCE:
                 break
             if iteration == IK_MAX_ITERATIONS or not np.isfinite(worst):
-                size = np.max(np.abs(err), axis=1)
-                leg = int(np.argmax(np.where(np.isfinite(size), size, np.inf)))
+                size = np.max(np.abs(err), axis=-1).reshape(-1, N_LEGS)
+                index = int(np.argmax(np.where(np.isfinite(size), size, np.inf)))
+                leg = index % N_LEGS
                 raise KinematicsError(
-                    f'leg {leg + 1}: inverse kinematics did not converge '
-                    f'(pose residual {size[leg]:.3g} after {iteration} iterations)',
+                    f'leg {leg + 1}: inverse kinematics did not converge (pose residual '
+                    f'{size.flat[index]:.3g} after {iteration} iterations)',
                     'ik_not_converged', leg + 1)
             if jac_inv is None or worst > 1e-2 * previous:     # slow: a fresh Jacobian
                 jac_inv = self._inverse_jacobian(frames_r, frames_o)
             step = (jac_inv @ err[..., None])[..., 0]
             if worst > 1e-3:                      # far away: shorten steps too long to trust
                 max_rev, max_pri = IK_MAX_STEP
-                ratio = np.maximum(np.max(np.abs(step * REVOLUTE[:, 0]), axis=1) / max_rev,
-                                   np.abs(step[:, ACTUATED_JOINT]) / max_pri)
-                step = step / np.maximum(ratio, 1.0)[:, None]
+                ratio = np.maximum(np.max(np.abs(step * REVOLUTE_WEIGHT), axis=-1) / max_rev,
+                                   np.abs(step[..., ACTUATED_JOINT]) / max_pri)
+                step = step / np.maximum(ratio, 1.0)[..., None]
             q = q + step
             frames_r, frames_o = self.forward(q)
             previous = worst
@@ -186,41 +193,45 @@ class LegKinematics:
 
     @staticmethod
     def _pose_error(frames_r, frames_o, target_r, target_o):
-        """[position error; rotation error] of frame 6 against P_j, (6, 6), in B."""
-        r_err = target_r @ np.swapaxes(frames_r[:, 5], 1, 2)        # R_target · R_6ᵀ
-        skew_part = r_err - np.swapaxes(r_err, 1, 2)
-        err = np.empty((N_LEGS, 6))
-        err[:, :3] = target_o - frames_o[:, 5]
-        err[:, 3:] = 0.5 * skew_part[:, [2, 0, 1], [1, 2, 0]]
+        """[position error; rotation error] of frame 6 against P_j, (..., 6, 6), in B."""
+        r_err = target_r @ np.swapaxes(frames_r[..., 5, :, :], -1, -2)   # R_target · R_6ᵀ
+        skew_part = r_err - np.swapaxes(r_err, -1, -2)
+        err = np.empty(target_o.shape[:-1] + (6,))
+        err[..., :3] = target_o - frames_o[..., 5, :]
+        err[..., 3:] = 0.5 * skew_part[..., [2, 0, 1], [1, 2, 0]]
         return err
 
     def _check_branch(self, q):
         """The solution must be the branch continuous with q_home, inside the stroke."""
-        offset = q - self.model.q_home
-        if np.max(np.abs(offset[:, REVOLUTE_JOINTS])) >= np.pi / 2:
-            wrapped = (offset[:, REVOLUTE_JOINTS] + np.pi) % (2 * np.pi) - np.pi
-            off_branch = np.abs(wrapped) >= np.pi / 2
+        offset = (q - self.model.q_home) * REVOLUTE_WEIGHT
+        if np.max(np.abs(offset)) >= np.pi / 2:
+            wrapped = (offset + np.pi) % (2 * np.pi) - np.pi
+            off_branch = np.any(np.abs(wrapped) >= np.pi / 2, axis=-1).reshape(-1, N_LEGS)
             if np.any(off_branch):
-                leg = int(np.argmax(np.any(off_branch, axis=1)))
+                index = int(np.argmax(off_branch))
+                leg = index % N_LEGS
                 raise KinematicsError(
                     f'leg {leg + 1}: inverse kinematics reached another solution branch '
-                    f'(q = {np.round(q[leg], 4).tolist()})', 'ik_not_converged', leg + 1)
+                    f'(q = {np.round(q.reshape(-1, 6)[index], 4).tolist()})',
+                    'ik_not_converged', leg + 1)
         low, high = self.model.stroke
-        q4 = q[:, ACTUATED_JOINT]
+        q4 = q[..., ACTUATED_JOINT]
         if not low <= np.min(q4) or not np.max(q4) <= high:
-            leg = int(np.argmax((q4 < low) | (q4 > high)))
+            outside = ((q4 < low) | (q4 > high)).ravel()
+            index = int(np.argmax(outside))
             raise KinematicsError(
-                f'leg {leg + 1}: actuator stroke q4 = {q4[leg]:.6f} m outside '
-                f'[{low}, {high}] m', 'stroke_limit', leg + 1)
+                f'leg {index % N_LEGS + 1}: actuator stroke q4 = {q4.flat[index]:.6f} m '
+                f'outside [{low}, {high}] m', 'stroke_limit', index % N_LEGS + 1)
 
     # ----- velocities and accelerations -----------------------------------------------
     def motion(self, position, rotation, twist, accel, q_start=None) -> LegMotion:
-        """IK, joint rates/accelerations and every link's motion for one platform state.
+        """IK, joint rates/accelerations and every link's motion for one platform state
+        (or a batch: leading axes on every argument).
 
-        position: O_P in B (3,); rotation: R of P in B (3, 3); twist: (v of O_P, ω) (6,);
-        accel: (a of O_P, α) (6,), all in B, float arrays already validated (finite, a
-        proper rotation) — InverseDynamics.solve does that.  On success the solution
-        becomes the warm start of the next call.
+        position: O_P in B (..., 3); rotation: R of P in B (..., 3, 3); twist: (v of O_P, ω)
+        (..., 6); accel: (a of O_P, α) (..., 6), all in B, float arrays already validated
+        (finite, a proper rotation) — InverseDynamics.solve does that.  On success the
+        solution becomes the warm start of the next call (single setpoints only).
         """
         solution = self.inverse(position, rotation, q_start)
         return self.link_motion(solution, position, twist, accel)
@@ -236,21 +247,24 @@ class LegKinematics:
             jac_inv = np.full_like(jac, np.inf)
         leg_condition = self._condition(jac * self._jacobian_scale,
                                         jac_inv * self._inverse_scale)
-        singular = ~(leg_condition <= SINGULARITY_CONDITION)
-        if np.any(singular):
-            leg = int(np.argmax(singular))
-            raise KinematicsError(f'leg {leg + 1}: at a leg singularity (condition number '
-                                  f'{leg_condition[leg]:.3g})', 'leg_singularity', leg + 1)
-        lever = org[:, 5] - position                                # r from O_P to O_Pj
+        if not np.max(leg_condition) <= SINGULARITY_CONDITION:
+            index = int(np.argmax(~(leg_condition <= SINGULARITY_CONDITION)))
+            raise KinematicsError(f'leg {index % N_LEGS + 1}: at a leg singularity (condition '
+                                  f'number {leg_condition.flat[index]:.3g})',
+                                  'leg_singularity', index % N_LEGS + 1)
+        lever = org[..., 5, :] - position[..., None, :]           # r from O_P to O_Pj
         platform_condition = self._platform_condition(jac_inv, lever)
-        if not platform_condition <= SINGULARITY_CONDITION:
+        if not np.max(platform_condition) <= SINGULARITY_CONDITION:
             raise KinematicsError(f'platform at a singular configuration (actuator Jacobian '
-                                  f'condition number {platform_condition:.3g})',
+                                  f'condition number {np.max(platform_condition):.3g})',
                                   'platform_singularity')
         motion = self._rates(q, rot, org, jac_inv, lever, twist, accel)
         motion.ik_iterations = iterations
-        motion.leg_condition, motion.platform_condition = leg_condition, platform_condition
-        self._warm = (q, rot, org, jac_inv)
+        motion.leg_condition = leg_condition
+        motion.platform_condition = platform_condition if np.ndim(platform_condition) \
+            else float(platform_condition)
+        if not np.shape(position)[:-1]:
+            self._warm = (q, rot, org, jac_inv)
         return motion
 
     @staticmethod
@@ -259,48 +273,52 @@ class LegKinematics:
         every origin.  The chain has three links of non-zero length — O_1→O_2 (U_b),
         O_3→O_4 (the screw, q4) and O_5→O_6 (U_p) — so v_2 = v_3 = ω_1 × r_12,
         v_4 = v_5 = v_3 + ω_3 × r_34 + ḋ_4 Z_4, v_6 = v_5 + ω_5 × r_56 (v_1 = 0).
-        Returns (Z·rates, angular (6, 6, 3), linear (6, 6, 3), ω × r of the segments)."""
+        Returns (Z·rates, angular (..., 6, 6, 3), linear (..., 6, 6, 3), ω × r of the
+        segments)."""
         u = rates[..., None] * z
-        angular = np.add.accumulate(REVOLUTE * u, axis=1)
-        swing = cross(angular[:, 0::2], segments)                   # ω_1, ω_3, ω_5 × r
+        angular = np.add.accumulate(REVOLUTE * u, axis=-2)
+        swing = cross(angular[..., 0::2, :], segments)              # ω_1, ω_3, ω_5 × r
         step = swing.copy()
-        step[:, 1] += u[:, ACTUATED_JOINT]
-        return u, angular, _spread(np.add.accumulate(step, axis=1)), swing
+        step[..., 1, :] += u[..., ACTUATED_JOINT, :]
+        return u, angular, _spread(np.add.accumulate(step, axis=-2)), swing
 
     def _rates(self, q, rot, org, jac_inv, lever, twist, accel) -> LegMotion:
         """Joint rates (Eq. 3) and accelerations (Eq. 5), every origin's velocity and
         acceleration, every link's angular velocity and acceleration (Eqs. 9–12) and
         centre-of-mass motion (Eq. 13)."""
-        v, w_p, a, alpha = twist[:3], twist[3:], accel[:3], accel[3:]
+        v, w_p = twist[..., None, :3], twist[..., None, 3:]
+        a, alpha = accel[..., None, :3], accel[..., None, 3:]
         z = rot[..., 2]
-        segments = org[:, 1::2] - org[:, 0::2]                      # r_12, r_34, r_56
-        end = np.empty((N_LEGS, 6))
+        segments = org[..., 1::2, :] - org[..., 0::2, :]            # r_12, r_34, r_56
+        end = np.empty(lever.shape[:-1] + (6,))
         w_lever = cross(w_p, lever)
-        end[:, :3] = v + w_lever
-        end[:, 3:] = w_p
+        end[..., :3] = v + w_lever
+        end[..., 3:] = w_p
         qd = (jac_inv @ end[..., None])[..., 0]                    # Eq. 3
         u, omega, vel, swing = self._chain_rates(z, segments, qd)
         # Bias accelerations (q̈ = 0): ω̇_i = Σ ω_(k−1) × θ̇_k Z_k (Eq. 11); Eq. 12 along the
         # three segments, with the screw's Coriolis term 2ḋ_4 ω_3 × Z_4.
         w_rev = REVOLUTE * u
-        alpha_bias = np.add.accumulate(cross(omega - w_rev, w_rev), axis=1)
-        step = cross(alpha_bias[:, 0::2], segments) + cross(omega[:, 0::2], swing)
-        step[:, 1] += 2 * cross(omega[:, 2], u[:, ACTUATED_JOINT])
-        acc_bias = _spread(np.add.accumulate(step, axis=1))
+        alpha_bias = np.add.accumulate(cross(omega - w_rev, w_rev), axis=-2)
+        step = (cross(alpha_bias[..., 0::2, :], segments)
+                + cross(omega[..., 0::2, :], swing))
+        step[..., 1, :] += 2 * cross(omega[..., 2, :], u[..., ACTUATED_JOINT, :])
+        acc_bias = _spread(np.add.accumulate(step, axis=-2))
         # Eq. 5: q̈ = J⁻¹·((acceleration of O_Pj, α) − J̇·q̇).
-        end[:, :3] = a + cross(alpha, lever) + cross(w_p, w_lever) - acc_bias[:, 5]
-        end[:, 3:] = alpha - alpha_bias[:, 5]
+        end[..., :3] = (a + cross(alpha, lever) + cross(w_p, w_lever)
+                        - acc_bias[..., 5, :])
+        end[..., 3:] = alpha - alpha_bias[..., 5, :]
         qdd = (jac_inv @ end[..., None])[..., 0]
         _, alpha_q, acc_q, _ = self._chain_rates(z, segments, qdd)
         omega_dot, acc = alpha_bias + alpha_q, acc_bias + acc_q
         # Centres of mass of L1..L5 (Eq. 13): c = R·c_local, a_C = a_O + ω̇ × c + ω × (ω × c).
-        c = (rot[:, :5] @ self._com_local[:, :, None])[..., 0]
-        w5 = omega[:, :5]
+        c = (rot[..., :5, :, :] @ self._com_local[:, :, None])[..., 0]
+        w5 = omega[..., :5, :]
         wc = cross(w5, c)
-        com_vel = vel[:, :5] + wc
-        com_acc = acc[:, :5] + cross(omega_dot[:, :5], c) + cross(w5, wc)
-        return LegMotion(q, qd, qdd, rot, org, omega, omega_dot, vel, acc, org[:, :5] + c,
-                         com_vel, com_acc, 0, None, 0.0)
+        com_vel = vel[..., :5, :] + wc
+        com_acc = acc[..., :5, :] + cross(omega_dot[..., :5, :], c) + cross(w5, wc)
+        return LegMotion(q, qd, qdd, rot, org, omega, omega_dot, vel, acc,
+                         org[..., :5, :] + c, com_vel, com_acc, 0, None, 0.0)
 
     @staticmethod
     def _condition(matrix, inverse):
@@ -311,21 +329,21 @@ class LegKinematics:
 
     def _platform_condition(self, jac_inv, lever):
         """Condition of the actuator Jacobian J_a (q̇4 = J_a·[v; ω]) scaled to leg length."""
-        a = jac_inv[:, ACTUATED_JOINT, :3]
-        b = jac_inv[:, ACTUATED_JOINT, 3:]
-        j_a = np.concatenate([a, cross(lever, a) + b], axis=1) / self._twist_scale
+        a = jac_inv[..., ACTUATED_JOINT, :3]
+        b = jac_inv[..., ACTUATED_JOINT, 3:]
+        j_a = np.concatenate([a, cross(lever, a) + b], axis=-1) / self._twist_scale
         try:
             inverse = np.linalg.inv(j_a)
         except np.linalg.LinAlgError:
-            return float('inf')
-        return float(self._condition(j_a, inverse))
+            return np.full(j_a.shape[:-2], np.inf)
+        return self._condition(j_a, inverse)
 
 
 def _spread(segment_values):
     """Per-frame values from the cumulative values after the three segments:
     frames (O_1, O_2, O_3, O_4, O_5, O_6) get (0, s_1, s_1, s_2, s_2, s_3)."""
-    out = np.empty((N_LEGS, 6, 3))
-    out[:, 0] = 0.0
-    out[:, 1::2] = segment_values
-    out[:, 2::2] = segment_values[:, :2]
+    out = np.empty(segment_values.shape[:-2] + (6, 3))
+    out[..., 0, :] = 0.0
+    out[..., 1::2, :] = segment_values
+    out[..., 2::2, :] = segment_values[..., :2, :]
     return out

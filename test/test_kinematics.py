@@ -155,7 +155,7 @@ def test_quaternion_round_trip():
 
 def test_stroke_limit_is_a_typed_error_naming_the_leg(kin):
     with pytest.raises(KinematicsError) as caught:
-        kin.motion([0, 0, 0.35], np.eye(3), np.zeros(6), np.zeros(6))
+        kin.motion(np.array([0, 0, 0.35]), np.eye(3), np.zeros(6), np.zeros(6))
     assert caught.value.reason == 'stroke_limit'
     assert caught.value.leg in range(1, 7)
     assert f'leg {caught.value.leg}' in str(caught.value)
@@ -164,9 +164,23 @@ def test_stroke_limit_is_a_typed_error_naming_the_leg(kin):
 @pytest.mark.parametrize('position', [[0, 0, 10.0], [5.0, 0, 0.3], [0, 0, -0.3]])
 def test_unreachable_poses_are_typed_errors(kin, position):
     with pytest.raises(KinematicsError) as caught:
-        kin.motion(position, np.eye(3), np.zeros(6), np.zeros(6))
+        kin.motion(np.array(position, float), np.eye(3), np.zeros(6), np.zeros(6))
     assert caught.value.reason in ('ik_not_converged', 'stroke_limit')
     # A failure does not spoil the warm start: the next good pose still solves.
     state = paper_state(1.0)
     q, *_ = kin.inverse(state.position, state.rotation)
     np.testing.assert_allclose(q, SPEC_Q_AT_1S, atol=1e-9)
+
+
+def test_a_batch_of_setpoints_equals_one_at_a_time(kin):
+    states = [paper_state(t) for t in np.linspace(0, 3, 17)]
+    stack = lambda name: np.array([getattr(s, name) for s in states])  # noqa: E731
+    batch = kin.motion(stack('position'), stack('rotation'), stack('twist'), stack('accel'))
+    for i, s in enumerate(states):
+        kin.reset()
+        one = kin.motion(s.position, s.rotation, s.twist, s.accel)
+        for name in ('q', 'qd', 'qdd', 'omega', 'omega_dot', 'acceleration', 'com',
+                     'com_acceleration', 'leg_condition'):
+            np.testing.assert_allclose(getattr(batch, name)[i], getattr(one, name),
+                                       rtol=0, atol=1e-11, err_msg=name)
+        assert abs(batch.platform_condition[i] - one.platform_condition) < 1e-9
