@@ -1,0 +1,803 @@
+"""The ROS 2 node: topic-driven inverse-dynamics feedforward (issue 3).
+
+A thin layer: setpoint messages → numpy → ``InverseDynamics.solve`` → messages.  It holds
+no physics.  Every ``pose_setpoint`` is one setpoint: it is either computed (and its outputs
+published, stamped with the pose's ``header.stamp``) or rejected and counted under exactly one
+reason; nothing non-finite is ever published and no message can crash the node.
+
+Topics (relative names: namespaces and remapping apply)::
+
+    in   pose_setpoint     geometry_msgs/PoseStamped     pose of P in B
+    in   twist_setpoint    geometry_msgs/TwistStamped    (v of O_P, ω) in B
+    in   accel_setpoint    geometry_msgs/AccelStamped    (a of O_P, α) in B
+    in   external_wrench   geometry_msgs/WrenchStamped   wrench ON the platform at O_P, in B or P
+    out  actuator_forces   std_msgs/Float64MultiArray    f_4jz (N), legs 1..6
+    out  actuator_efforts  sensor_msgs/JointState        leg<j>_actuator: q4, q̇4, f_4jz
+    out  joint_states      sensor_msgs/JointState        leg<j>_joint<i>: q, q̇ (36 joints)
+    out  joint_wrenches/leg<j>/joint<i>  geometry_msgs/WrenchStamped  in F_ij about O_ij
+    out  /diagnostics      diagnostic_msgs/DiagnosticArray
+
+Rejection reasons, checked in this order (the first failing check names the reason):
+``wrong_frame``, ``non_finite``, ``bad_quaternion`` of the pose; ``stamp_regression`` /
+``duplicate_stamp``; ``missing_motion`` / ``stale_motion``, ``wrong_frame``, ``non_finite`` of the
+twist and the acceleration; ``wrench_frame``, ``non_finite`` of the wrench; then the core's
+reasons (``ik_not_converged``, ``stroke_limit``, ``leg_singularity``, ``platform_singularity``,
+``solver_not_converged``, ``force_limit``, ``bad_input``), and ``internal_error`` for anything
+unexpected.  See the README section "ROS 2 node" for the full contract.
+"""
+from __future__ import annotations
+
+import math
+import re
+import sys
+import time
+from collections import OrderedDict
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import AccelStamped, PoseStamped, TwistStamped, WrenchStamped
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                ParameterType, SetParametersResult)
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.utilities import remove_ros_args
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension, MultiArrayLayout
+
+from .dynamics import FORMULATIONS, JOINT_NUMBERS, SOLVERS, InverseDynamics
+from .errors import ModelError, SetpointError
+from .kinematics import SINGULARITY_CONDITION
+from .model import N_LEGS, default_model, load_model
+from .rotation import QUATERNION_NORM_TOLERANCE, quaternion_to_matrix
+
+NODE_NAME = 'inverse_dynamics_node'
+SYNC_POLICIES = ('latest', 'exact')
+MISSING_MOTION_POLICIES = ('reject', 'zero')
+
+#: Reasons the node itself rejects a setpoint for (one counter each).
+NODE_REASONS = ('wrong_frame', 'non_finite', 'bad_quaternion', 'stamp_regression',
+                'duplicate_stamp', 'missing_motion', 'stale_motion', 'wrench_frame',
+                'non_finite_result', 'internal_error')
+#: Reasons the core (SetpointError.reason) rejects a setpoint for.
+CORE_REASONS = ('bad_input', 'ik_not_converged', 'stroke_limit', 'leg_singularity',
+                'platform_singularity', 'solver_not_converged', 'force_limit')
+#: Every reason, each shown in /diagnostics as ``rejected.<reason>`` (even when 0).
+REJECT_REASONS = NODE_REASONS + CORE_REASONS
+
+#: sync_policy exact: at most this many stamps are buffered per input topic.
+EXACT_BUFFER_LIMIT = 64
+
+ACTUATOR_NAMES = tuple(f'leg{j}_actuator' for j in range(1, N_LEGS + 1))
+JOINT_STATE_NAMES = tuple(f'leg{j}_joint{i}' for j in range(1, N_LEGS + 1) for i in range(1, 7))
+#: (leg, joint) of the 30 joint-wrench topics, in the order of DynamicsResult.joint_wrenches.
+WRENCH_JOINTS = tuple((j, i) for j in range(1, N_LEGS + 1) for i in JOINT_NUMBERS)
+
+_NS = 1_000_000_000
+
+
+class StartupError(Exception):
+    """A parameter or model file that cannot be used: one line naming it."""
+
+
+def _stamp_ns(stamp) -> int:
+    return stamp.sec * _NS + stamp.nanosec
+
+
+def _insert_sorted(buffer: OrderedDict, stamp: int, value):
+    """buffer[stamp] = value, keeping the buffer ordered by stamp (oldest first)."""
+    new = stamp not in buffer
+    buffer[stamp] = value
+    if new and len(buffer) > 1:
+        keys = iter(reversed(buffer))
+        next(keys)
+        if stamp < next(keys):                  # arrived out of order: rare, re-sort
+            items = sorted(buffer.items())
+            buffer.clear()
+            buffer.update(items)
+
+
+# ----- parameters ----------------------------------------------------------------------
+def _range(low, high):
+    return {'floating_point_range': [FloatingPointRange(from_value=float(low),
+                                                        to_value=float(high), step=0.0)]}
+
+
+#: name -> (default, type, read_only, description, extra descriptor fields)
+PARAMETERS = {
+    'model_file': (
+        '', ParameterType.PARAMETER_STRING, True,
+        "Model YAML file (spec §2–4). '' = the embedded paper model, identical to the "
+        'installed share/rrrp_dynamics/config/paper_6rrrprr.yaml. Relative paths are relative '
+        'to the working directory.', {}),
+    'base_frame': (
+        'base', ParameterType.PARAMETER_STRING, True,
+        'Frame id of the base frame B: pose, twist and acceleration setpoints must carry it.',
+        {}),
+    'platform_frame': (
+        'platform', ParameterType.PARAMETER_STRING, True,
+        'Frame id of the platform frame P: an external_wrench in it is rotated into B with '
+        'the pose of its setpoint.', {}),
+    'gravity': (
+        [0.0, 0.0, -9.8], ParameterType.PARAMETER_DOUBLE_ARRAY, True,
+        'Gravity g in B (m/s², 3 finite numbers); overrides the model file\'s gravity.', {}),
+    'formulation': (
+        'exact', ParameterType.PARAMETER_STRING, True,
+        'Newton–Euler formulation: exact (156 unknowns, L3 axial balance) or paper (150).',
+        {'additional_constraints': 'one of: ' + ', '.join(FORMULATIONS)}),
+    'solver': (
+        'gmres', ParameterType.PARAMETER_STRING, True,
+        'Linear solver: gmres (warm-started, preconditioned) or direct (sparse LU).',
+        {'additional_constraints': 'one of: ' + ', '.join(SOLVERS)}),
+    'solver_rtol': (
+        1e-10, ParameterType.PARAMETER_DOUBLE, False,
+        'Required relative residual |Ax-b|/|b| of the linear solve; a setpoint that misses '
+        'it is rejected (solver_not_converged).',
+        {**_range(0.0, 0.1), 'additional_constraints': '> 0'}),
+    'max_actuator_force': (
+        0.0, ParameterType.PARAMETER_DOUBLE, True,
+        'Plausibility bound on |f_4jz| (N); results beyond it are rejected (force_limit). '
+        "0 = the model's actuator.max_force (1000 N in the paper model).", _range(0.0, 1e12)),
+    'input_timeout': (
+        0.1, ParameterType.PARAMETER_DOUBLE, False,
+        'Largest |pose stamp − input stamp| (s) at which a twist, acceleration or wrench is '
+        'still used with a pose (sync_policy latest).', _range(0.0, 1e6)),
+    'sync_policy': (
+        'latest', ParameterType.PARAMETER_STRING, False,
+        'latest: compute on every pose with the newest twist/accel/wrench. exact: compute only '
+        'when pose, twist and accel with the same header.stamp have all arrived.',
+        {'additional_constraints': 'one of: ' + ', '.join(SYNC_POLICIES)}),
+    'missing_motion': (
+        'reject', ParameterType.PARAMETER_STRING, False,
+        'A missing or stale twist/accel: reject the setpoint, or take it as zero '
+        '(quasi-static feedforward). Only with sync_policy latest.',
+        {'additional_constraints': 'one of: ' + ', '.join(MISSING_MOTION_POLICIES)}),
+    'publish_joint_wrenches': (
+        True, ParameterType.PARAMETER_BOOL, False,
+        'Publish the 30 joint_wrenches/leg<j>/joint<i> topics (off for lean deployments).', {}),
+    'publish_joint_states': (
+        True, ParameterType.PARAMETER_BOOL, False,
+        'Publish joint_states (36 leg joint positions and velocities).', {}),
+    'condition_warn': (
+        1e3, ParameterType.PARAMETER_DOUBLE, False,
+        'Diagnostics WARN when the last leg or platform condition number exceeds this (the '
+        f'core rejects beyond {SINGULARITY_CONDITION:g}).', _range(1.0, SINGULARITY_CONDITION)),
+    'qos_depth': (
+        10, ParameterType.PARAMETER_INTEGER, True,
+        'History depth of every subscription and publication (reliable, keep-last, volatile).',
+        {'integer_range': [IntegerRange(from_value=1, to_value=1000, step=1)]}),
+    'diagnostics_period': (
+        1.0, ParameterType.PARAMETER_DOUBLE, True,
+        'Period of the /diagnostics report (s).', _range(0.01, 3600.0)),
+}
+
+
+def _parameter_problem(name: str, value) -> str | None:
+    """Why ``value`` is not acceptable for ``name`` (None: fine).  Ranges and types are
+    also enforced by the descriptors; this covers what they cannot express."""
+    if name == 'sync_policy' and value not in SYNC_POLICIES:
+        return f'must be one of {", ".join(SYNC_POLICIES)}, got {value!r}'
+    if name == 'missing_motion' and value not in MISSING_MOTION_POLICIES:
+        return f'must be one of {", ".join(MISSING_MOTION_POLICIES)}, got {value!r}'
+    if name == 'formulation' and value not in FORMULATIONS:
+        return f'must be one of {", ".join(FORMULATIONS)}, got {value!r}'
+    if name == 'solver' and value not in SOLVERS:
+        return f'must be one of {", ".join(SOLVERS)}, got {value!r}'
+    if name == 'solver_rtol' and not 0.0 < value < 1.0:
+        return f'must be > 0 (and ≤ 0.1), got {value!r}'
+    if name in ('base_frame', 'platform_frame'):
+        if not value or value.startswith('/') or any(c.isspace() for c in value):
+            return f'must be a non-empty frame id without a leading "/" or spaces, got {value!r}'
+    if name == 'gravity':
+        if len(value) != 3 or not all(math.isfinite(x) for x in value):
+            return f'must be 3 finite numbers, got {list(value)!r}'
+    if name in ('input_timeout', 'max_actuator_force', 'condition_warn',
+                'diagnostics_period') and not math.isfinite(value):
+        return f'must be finite, got {value!r}'
+    return None
+
+
+# ----- statistics ----------------------------------------------------------------------
+class _Stats:
+    """Counters and last values shown in /diagnostics (touched by executor callbacks only)."""
+
+    def __init__(self):
+        self.computed = 0
+        self.rejected = 0
+        self.by_reason = dict.fromkeys(REJECT_REASONS, 0)
+        self.received = {'pose': 0, 'twist': 0, 'accel': 0, 'wrench': 0}
+        self.last_error = ''
+        self.last_rejected = False       # the most recent decision was a rejection
+        self.period_rejected = 0         # rejections since the last diagnostics report
+        self.period_wrench_dropped = 0
+        self.wrench_dropped = 0
+        self.motion_zeroed = 0
+        self.ignored_inputs = 0
+        self.solver_iterations = None
+        self.residual = None
+        self.ik_iterations = None
+        self.leg_condition = None
+        self.platform_condition = None
+        self.time_last = 0
+        self.time_sum = 0
+        self.time_max = 0
+        self.ages = {'twist': None, 'accel': None, 'wrench': None}
+        self.pose_latency = None         # node clock at computation − pose stamp (ns)
+        self.last_computed_clock = None  # node clock (ns) of the last computed setpoint
+
+
+class InverseDynamicsNode(Node):
+    """Subscribes setpoints, runs the core on each pose, publishes forces and diagnostics."""
+
+    def __init__(self, node_name: str = NODE_NAME, **kwargs):
+        super().__init__(node_name, **kwargs)
+        try:
+            self._setup()
+        except BaseException:
+            self.destroy_node()
+            raise
+
+    def _setup(self):
+        params = self._declare_parameters()
+        self._base_frame = params['base_frame']
+        self._platform_frame = params['platform_frame']
+        if self._base_frame == self._platform_frame:
+            raise StartupError(f'parameter platform_frame: must differ from base_frame '
+                               f'({self._base_frame!r})')
+        try:
+            model = load_model(params['model_file']) if params['model_file'] else default_model()
+        except ModelError as err:
+            raise StartupError(f'parameter model_file: {err}') from None
+        force = params['max_actuator_force']
+        try:
+            self._dyn = InverseDynamics(
+                model, formulation=params['formulation'], solver=params['solver'],
+                rtol=params['solver_rtol'], gravity=list(params['gravity']),
+                max_actuator_force=force if force > 0 else None)
+        except ValueError as err:
+            raise StartupError(f'bad solver options: {err}') from None
+        self._model_source = model.source
+
+        # Run-time changeable settings (applied by _apply_parameters).
+        self._timeout_ns = int(round(params['input_timeout'] * _NS))
+        self._exact = params['sync_policy'] == 'exact'
+        self._zero_motion = params['missing_motion'] == 'zero'
+        self._condition_warn = params['condition_warn']
+        self._publish_states = params['publish_joint_states']
+
+        self._stats = _Stats()
+        self._last_stamp = None          # stamp (ns) of the last computed setpoint
+        self._twist = self._accel = self._wrench = None   # newest messages (latest policy)
+        self._twist_ns = self._accel_ns = self._wrench_ns = None
+        self._pending_poses = OrderedDict()   # exact: stamp -> (msg, position, rotation)
+        self._pending_twists = OrderedDict()  # exact: stamp -> msg
+        self._pending_accels = OrderedDict()
+        self._exact_newest = None
+
+        depth = params['qos_depth']
+        # Reliable keep-last: a bounded queue (no unbounded memory when the node falls
+        # behind: the oldest samples are overwritten) without losses on a healthy link.
+        self._qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
+                               reliability=ReliabilityPolicy.RELIABLE,
+                               durability=DurabilityPolicy.VOLATILE)
+        self._pub_forces = self.create_publisher(Float64MultiArray, 'actuator_forces', self._qos)
+        self._pub_efforts = self.create_publisher(JointState, 'actuator_efforts', self._qos)
+        self._pub_states = None
+        if self._publish_states:
+            self._pub_states = self.create_publisher(JointState, 'joint_states', self._qos)
+        self._wrench_pubs = None
+        if params['publish_joint_wrenches']:
+            self._create_wrench_publishers()
+        self._pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', self._qos)
+
+        # Pre-allocated output messages (publish() serialises at once, so reuse is safe).
+        self._forces_msg = Float64MultiArray(layout=MultiArrayLayout(
+            dim=[MultiArrayDimension(label='leg', size=N_LEGS, stride=N_LEGS)], data_offset=0))
+        self._efforts_msg = JointState(name=list(ACTUATOR_NAMES))
+        self._states_msg = JointState(name=list(JOINT_STATE_NAMES))
+
+        self.create_subscription(PoseStamped, 'pose_setpoint', self._on_pose, self._qos)
+        self.create_subscription(TwistStamped, 'twist_setpoint', self._on_twist, self._qos)
+        self.create_subscription(AccelStamped, 'accel_setpoint', self._on_accel, self._qos)
+        self.create_subscription(WrenchStamped, 'external_wrench', self._on_wrench, self._qos)
+        self._diag_period = params['diagnostics_period']
+        self.create_timer(self._diag_period, self._publish_diagnostics)
+
+        self.add_on_set_parameters_callback(self._validate_parameters)
+        self.add_post_set_parameters_callback(self._apply_parameters)
+        self._warn_unknown_overrides()
+        if self._exact and self._zero_motion:
+            self.get_logger().warning("missing_motion 'zero' has no effect with sync_policy "
+                                      "'exact' (which waits for pose, twist and accel)")
+        self.get_logger().info(
+            f'ready: model {self._model_source}, formulation {params["formulation"]}, solver '
+            f'{params["solver"]}, sync_policy {params["sync_policy"]}, frames '
+            f'{self._base_frame}/{self._platform_frame}, QoS reliable keep-last {depth}')
+
+    # ----- parameters --------------------------------------------------------------------
+    def _declare_parameters(self) -> dict:
+        values = {}
+        for name, (default, ptype, read_only, description, extra) in PARAMETERS.items():
+            descriptor = ParameterDescriptor(name=name, type=ptype, description=description,
+                                             read_only=read_only, **extra)
+            try:
+                value = self.declare_parameter(name, default, descriptor).value
+            except ParameterException as err:
+                raise StartupError(f'parameter {name}: {err}') from None
+            problem = _parameter_problem(name, value)
+            if problem:
+                raise StartupError(f'parameter {name}: {problem}')
+            values[name] = value
+        return values
+
+    def _warn_unknown_overrides(self):
+        # A typo in a parameter file would otherwise pass silently.
+        overrides = getattr(self, '_parameter_overrides', {}) or {}
+        for name in sorted(n for n in overrides if not self.has_parameter(n)):
+            self.get_logger().warning(f'ignoring unknown parameter {name!r}')
+
+    def _validate_parameters(self, parameters) -> SetParametersResult:
+        for param in parameters:
+            if param.name not in PARAMETERS:
+                continue
+            try:
+                problem = _parameter_problem(param.name, param.value)
+            except (TypeError, ValueError):
+                problem = f'wrong type {type(param.value).__name__}'
+            if problem:
+                return SetParametersResult(successful=False,
+                                           reason=f'parameter {param.name}: {problem}')
+        return SetParametersResult(successful=True)
+
+    def _apply_parameters(self, parameters):
+        for param in parameters:
+            name, value = param.name, param.value
+            if name == 'input_timeout':
+                self._timeout_ns = int(round(value * _NS))
+            elif name == 'sync_policy':
+                exact = value == 'exact'
+                if exact != self._exact:
+                    self._flush_exact('sync_policy changed before its twist/accel arrived')
+                    self._exact = exact
+            elif name == 'missing_motion':
+                self._zero_motion = value == 'zero'
+            elif name == 'solver_rtol':
+                self._dyn.rtol = float(value)
+            elif name == 'condition_warn':
+                self._condition_warn = float(value)
+            elif name == 'publish_joint_states':
+                self._publish_states = bool(value)
+                if value and self._pub_states is None:
+                    self._pub_states = self.create_publisher(JointState, 'joint_states',
+                                                             self._qos)
+            elif name == 'publish_joint_wrenches':
+                if value and self._wrench_pubs is None:
+                    self._create_wrench_publishers()
+                elif not value and self._wrench_pubs is not None:
+                    pubs, self._wrench_pubs = self._wrench_pubs, None
+                    for pub in pubs:
+                        self.destroy_publisher(pub)
+            else:
+                continue
+            self.get_logger().info(f'parameter {name} set to {value!r}')
+        names = {param.name for param in parameters}
+        if names & {'sync_policy', 'missing_motion'} and self._exact and self._zero_motion:
+            self.get_logger().warning("missing_motion 'zero' has no effect with sync_policy "
+                                      "'exact'")
+
+    def _create_wrench_publishers(self):
+        self._wrench_pubs = [
+            self.create_publisher(WrenchStamped, f'joint_wrenches/leg{j}/joint{i}', self._qos)
+            for j, i in WRENCH_JOINTS]
+        self._wrench_msgs = [WrenchStamped() for _ in WRENCH_JOINTS]
+        for msg, (j, i) in zip(self._wrench_msgs, WRENCH_JOINTS):
+            msg.header.frame_id = f'leg{j}_joint{i}'
+
+    # ----- public read-only state (tests, introspection) ---------------------------------
+    @property
+    def dynamics(self) -> InverseDynamics:
+        return self._dyn
+
+    def input_stamps(self) -> dict:
+        """Stamps (ns) of the newest twist, accel and wrench received (None: none yet)."""
+        return {'twist': self._twist_ns, 'accel': self._accel_ns, 'wrench': self._wrench_ns}
+
+    def counters(self) -> dict:
+        """computed, rejected, rejected.<reason> and received.<topic> as in /diagnostics."""
+        st = self._stats
+        out = {'computed': st.computed, 'rejected': st.rejected}
+        out.update({f'rejected.{r}': n for r, n in st.by_reason.items()})
+        out.update({f'received.{t}': n for t, n in st.received.items()})
+        return out
+
+    # ----- input callbacks ---------------------------------------------------------------
+    def _on_twist(self, msg):
+        self._stats.received['twist'] += 1
+        stamp = _stamp_ns(msg.header.stamp)
+        self._twist, self._twist_ns = msg, stamp
+        if self._exact:
+            self._exact_input(self._pending_twists, msg, stamp)
+
+    def _on_accel(self, msg):
+        self._stats.received['accel'] += 1
+        stamp = _stamp_ns(msg.header.stamp)
+        self._accel, self._accel_ns = msg, stamp
+        if self._exact:
+            self._exact_input(self._pending_accels, msg, stamp)
+
+    def _on_wrench(self, msg):
+        self._stats.received['wrench'] += 1
+        self._wrench, self._wrench_ns = msg, _stamp_ns(msg.header.stamp)
+
+    def _on_pose(self, msg):
+        t0 = time.perf_counter_ns()
+        self._stats.received['pose'] += 1
+        stamp = _stamp_ns(msg.header.stamp)
+        try:
+            position, rotation = self._pose_arrays(msg)
+            self._check_stamp(stamp)
+        except SetpointError as err:
+            self._reject(err.reason, str(err))
+            return
+        if self._exact:
+            _insert_sorted(self._pending_poses, stamp, (msg, position, rotation))
+            if len(self._pending_poses) > EXACT_BUFFER_LIMIT:
+                self._reject('missing_motion', 'more than {} setpoints waiting for their '
+                             'twist/accel'.format(EXACT_BUFFER_LIMIT))
+                self._pending_poses.popitem(last=False)
+            self._exact_progress(stamp, t0)
+            return
+        self._compute(msg, stamp, position, rotation, self._twist, self._twist_ns,
+                      self._accel, self._accel_ns, t0)
+
+    # ----- sync_policy exact ---------------------------------------------------------------
+    def _exact_input(self, buffer, msg, stamp):
+        if self._last_stamp is not None and stamp <= self._last_stamp:
+            self._stats.ignored_inputs += 1        # its setpoint is computed or past
+            return
+        _insert_sorted(buffer, stamp, msg)
+        if len(buffer) > EXACT_BUFFER_LIMIT:
+            buffer.popitem(last=False)
+            self._stats.ignored_inputs += 1
+        self._exact_progress(stamp, time.perf_counter_ns())
+
+    def _exact_progress(self, stamp, t0):
+        """Compute the set of ``stamp`` if complete, then drop what can no longer match."""
+        if self._exact_newest is None or stamp > self._exact_newest:
+            self._exact_newest = stamp
+        if (stamp in self._pending_poses and stamp in self._pending_twists
+                and stamp in self._pending_accels):
+            msg, position, rotation = self._pending_poses.pop(stamp)
+            twist = self._pending_twists.pop(stamp)
+            accel = self._pending_accels.pop(stamp)
+            # Older setpoints can no longer be computed (their outputs would regress).
+            self._evict(stamp, 'a newer setpoint was complete first')
+            self._compute(msg, stamp, position, rotation, twist, stamp, accel, stamp, t0)
+        horizon = self._exact_newest - self._timeout_ns
+        self._evict(horizon, f'its twist/accel did not arrive within input_timeout '
+                             f'{self._timeout_ns / _NS:g} s')
+
+    def _evict(self, before, why):
+        """Reject pending poses and drop pending twists/accels with stamp < before."""
+        for buffer in (self._pending_poses, self._pending_twists, self._pending_accels):
+            while buffer:
+                oldest = next(iter(buffer))
+                if oldest >= before:
+                    break
+                buffer.popitem(last=False)
+                if buffer is self._pending_poses:
+                    self._reject('missing_motion',
+                                 f'setpoint {oldest / _NS:.9f} s: {why} (sync_policy exact)')
+
+    def _flush_exact(self, why):
+        for _ in range(len(self._pending_poses)):
+            self._reject('missing_motion', why)
+        self._pending_poses.clear()
+        self._pending_twists.clear()
+        self._pending_accels.clear()
+        self._exact_newest = None
+
+    # ----- conversion and validation ------------------------------------------------------
+    def _pose_arrays(self, msg):
+        frame = msg.header.frame_id
+        if frame != self._base_frame:
+            raise SetpointError(f'pose_setpoint frame_id {frame!r} is not the base frame '
+                                f'{self._base_frame!r}', 'wrong_frame')
+        p, o = msg.pose.position, msg.pose.orientation
+        values = (p.x, p.y, p.z, o.x, o.y, o.z, o.w)
+        if not all(map(math.isfinite, values)):
+            raise SetpointError(f'pose_setpoint has a non-finite value: {list(values)}',
+                                'non_finite')
+        norm = math.sqrt(o.x * o.x + o.y * o.y + o.z * o.z + o.w * o.w)
+        if abs(norm - 1.0) > QUATERNION_NORM_TOLERANCE:
+            raise SetpointError(f'pose_setpoint quaternion norm is {norm:.9g}, not 1 '
+                                f'(tolerance {QUATERNION_NORM_TOLERANCE:g})', 'bad_quaternion')
+        return np.array(values[:3]), quaternion_to_matrix(np.array(values[3:]))
+
+    def _check_stamp(self, stamp):
+        last = self._last_stamp
+        if last is None:
+            return
+        if stamp < last:
+            raise SetpointError(f'pose_setpoint stamp {stamp / _NS:.9f} s is older than the '
+                                f'last computed one {last / _NS:.9f} s', 'stamp_regression')
+        if self._exact and (stamp == last or stamp in self._pending_poses):
+            raise SetpointError(f'pose_setpoint stamp {stamp / _NS:.9f} s repeated '
+                                '(sync_policy exact)', 'duplicate_stamp')
+
+    def _motion_vector(self, name, msg, msg_stamp, stamp):
+        """(v, ω) or (a, α) of a twist/accel message for the pose of ``stamp``."""
+        if msg is None:
+            if self._zero_motion and not self._exact:
+                self._stats.motion_zeroed += 1
+                return np.zeros(6), None
+            raise SetpointError(f'no {name}_setpoint received yet', 'missing_motion')
+        age = stamp - msg_stamp
+        if abs(age) > self._timeout_ns:
+            if self._zero_motion and not self._exact:
+                self._stats.motion_zeroed += 1
+                return np.zeros(6), age
+            raise SetpointError(f'{name}_setpoint stamp is {age / _NS:.6g} s from the pose '
+                                f'stamp (input_timeout {self._timeout_ns / _NS:g} s)',
+                                'stale_motion')
+        frame = msg.header.frame_id
+        if frame != self._base_frame:
+            raise SetpointError(f'{name}_setpoint frame_id {frame!r} is not the base frame '
+                                f'{self._base_frame!r}', 'wrong_frame')
+        body = msg.twist if name == 'twist' else msg.accel
+        lin, ang = body.linear, body.angular
+        values = (lin.x, lin.y, lin.z, ang.x, ang.y, ang.z)
+        if not all(map(math.isfinite, values)):
+            raise SetpointError(f'{name}_setpoint has a non-finite value: {list(values)}',
+                                'non_finite')
+        return np.array(values), age
+
+    def _wrench_vector(self, stamp, rotation):
+        """The wrench ON the platform in B for the pose of ``stamp`` (None: no load)."""
+        msg = self._wrench
+        if msg is None:
+            return None, None
+        age = stamp - self._wrench_ns
+        if abs(age) > self._timeout_ns:
+            self._wrench = self._wrench_ns = None
+            self._stats.wrench_dropped += 1
+            self._stats.period_wrench_dropped += 1
+            self.get_logger().warning(
+                f'external_wrench dropped: its stamp is {age / _NS:.6g} s from the pose stamp '
+                f'(input_timeout {self._timeout_ns / _NS:g} s); computing without load',
+                throttle_duration_sec=1.0)
+            return None, age
+        frame = msg.header.frame_id
+        if frame == self._base_frame:
+            in_platform = False
+        elif frame == self._platform_frame:
+            in_platform = True
+        else:
+            raise SetpointError(f'external_wrench frame_id {frame!r} is neither the base frame '
+                                f'{self._base_frame!r} nor the platform frame '
+                                f'{self._platform_frame!r}', 'wrench_frame')
+        f, m = msg.wrench.force, msg.wrench.torque
+        values = (f.x, f.y, f.z, m.x, m.y, m.z)
+        if not all(map(math.isfinite, values)):
+            raise SetpointError(f'external_wrench has a non-finite value: {list(values)}',
+                                'non_finite')
+        wrench = np.array(values)
+        if in_platform:
+            wrench = (rotation @ wrench.reshape(2, 3).T).T.ravel()
+        return wrench, age
+
+    # ----- one setpoint ----------------------------------------------------------------------
+    def _compute(self, msg, stamp, position, rotation, twist_msg, twist_ns, accel_msg,
+                 accel_ns, t0):
+        try:
+            twist, twist_age = self._motion_vector('twist', twist_msg, twist_ns, stamp)
+            accel, accel_age = self._motion_vector('accel', accel_msg, accel_ns, stamp)
+            wrench, wrench_age = self._wrench_vector(stamp, rotation)
+            result = self._dyn.solve(position, rotation, twist, accel, wrench)
+            motion = result.motion
+            wrenches = self._wrench_pubs is not None
+            if not (np.isfinite(result.actuator_forces).all() and np.isfinite(motion.q).all()
+                    and np.isfinite(motion.qd).all()
+                    and (not wrenches or np.isfinite(result.joint_wrenches).all())):
+                raise SetpointError('the core returned a non-finite value', 'non_finite_result')
+            self._publish(msg.header.stamp, result, wrenches)
+        except SetpointError as err:
+            self._reject(err.reason, str(err))
+            return
+        except Exception as err:   # noqa: BLE001 — a message must never crash the node
+            self._reject('internal_error', f'{type(err).__name__}: {err}')
+            self.get_logger().error(f'unexpected error on a setpoint: {err!r}',
+                                    throttle_duration_sec=5.0)
+            return
+        self._last_stamp = stamp
+        st = self._stats
+        elapsed = time.perf_counter_ns() - t0
+        st.computed += 1
+        st.last_rejected = False
+        st.time_last = elapsed
+        st.time_sum += elapsed
+        st.time_max = max(st.time_max, elapsed)
+        st.solver_iterations = result.solver_iterations
+        st.residual = result.residual
+        st.ik_iterations = motion.ik_iterations
+        st.leg_condition = float(np.max(motion.leg_condition))
+        st.platform_condition = float(motion.platform_condition)
+        st.ages['twist'], st.ages['accel'], st.ages['wrench'] = twist_age, accel_age, wrench_age
+        now = self.get_clock().now().nanoseconds
+        st.pose_latency = now - stamp
+        st.last_computed_clock = now
+
+    def _publish(self, stamp, result, wrenches):
+        forces = result.actuator_forces.tolist()
+        motion = result.motion
+        self._forces_msg.data = forces
+        self._pub_forces.publish(self._forces_msg)
+        efforts = self._efforts_msg
+        efforts.header.stamp = stamp
+        efforts.position = motion.q[:, 3].tolist()
+        efforts.velocity = motion.qd[:, 3].tolist()
+        efforts.effort = forces
+        self._pub_efforts.publish(efforts)
+        if self._publish_states and self._pub_states is not None:
+            states = self._states_msg
+            states.header.stamp = stamp
+            states.position = motion.q.ravel().tolist()
+            states.velocity = motion.qd.ravel().tolist()
+            self._pub_states.publish(states)
+        if wrenches:
+            rows = result.joint_wrenches.reshape(-1, 6).tolist()
+            for pub, out, row in zip(self._wrench_pubs, self._wrench_msgs, rows):
+                out.header.stamp = stamp
+                force, torque = out.wrench.force, out.wrench.torque
+                force.x, force.y, force.z, torque.x, torque.y, torque.z = row
+                pub.publish(out)
+
+    def _reject(self, reason, message):
+        st = self._stats
+        if reason not in st.by_reason:
+            st.by_reason[reason] = 0        # a reason a future core may add
+        st.by_reason[reason] += 1
+        st.rejected += 1
+        st.period_rejected += 1
+        st.last_rejected = True
+        st.last_error = f'{reason}: {message}'
+        self.get_logger().warning(f'setpoint rejected ({reason}): {message}',
+                                  throttle_duration_sec=1.0)
+
+    # ----- diagnostics -----------------------------------------------------------------------
+    def _publish_diagnostics(self):
+        st = self._stats
+        now = self.get_clock().now()
+        level, message = DiagnosticStatus.OK, f'{st.computed} setpoints computed'
+        warnings = []
+        if st.computed == 0 and st.rejected == 0:
+            message = 'waiting for pose_setpoint'
+        worst = max((c for c in (st.leg_condition, st.platform_condition) if c is not None),
+                    default=None)
+        if worst is not None and worst > self._condition_warn:
+            warnings.append(f'near a singularity: condition number {worst:.3g} > '
+                            f'condition_warn {self._condition_warn:g}')
+        if st.period_rejected:
+            warnings.append(f'{st.period_rejected} setpoints rejected in the last '
+                            f'{self._diag_period:g} s')
+        if st.period_wrench_dropped:
+            warnings.append(f'{st.period_wrench_dropped} stale external_wrench dropped')
+        if warnings:
+            level, message = DiagnosticStatus.WARN, '; '.join(warnings)
+        if st.last_rejected:
+            level, message = DiagnosticStatus.ERROR, f'last setpoint rejected: {st.last_error}'
+        st.period_rejected = st.period_wrench_dropped = 0
+
+        def fmt(value, spec='.6g'):
+            return '' if value is None else format(value, spec)
+
+        def seconds(ns):
+            return '' if ns is None else format(ns / _NS, '.6g')
+
+        mean = st.time_sum / st.computed if st.computed else None
+        since = (None if st.last_computed_clock is None
+                 else now.nanoseconds - st.last_computed_clock)
+        values = [
+            ('computed', str(st.computed)),
+            ('rejected', str(st.rejected)),
+            *((f'rejected.{reason}', str(n)) for reason, n in st.by_reason.items()),
+            ('last_error', st.last_error),
+            ('solver_iterations', fmt(st.solver_iterations, 'd')),
+            ('solver_residual', fmt(st.residual, '.3e')),
+            ('ik_iterations', fmt(st.ik_iterations, 'd')),
+            ('leg_condition_max', fmt(st.leg_condition)),
+            ('platform_condition', fmt(st.platform_condition)),
+            ('condition_warn', format(self._condition_warn, 'g')),
+            ('compute_time_last_ms', fmt(st.time_last / 1e6 if st.computed else None, '.4f')),
+            ('compute_time_mean_ms', fmt(None if mean is None else mean / 1e6, '.4f')),
+            ('compute_time_max_ms', fmt(st.time_max / 1e6 if st.computed else None, '.4f')),
+            ('input_age.twist_s', seconds(st.ages['twist'])),
+            ('input_age.accel_s', seconds(st.ages['accel'])),
+            ('input_age.wrench_s', seconds(st.ages['wrench'])),
+            ('pose_latency_s', seconds(st.pose_latency)),
+            ('time_since_last_computed_s', seconds(since)),
+            ('wrench_dropped', str(st.wrench_dropped)),
+            ('motion_zeroed', str(st.motion_zeroed)),
+            ('ignored_inputs', str(st.ignored_inputs)),
+            ('pending_setpoints', str(len(self._pending_poses))),
+            *((f'received.{topic}', str(n)) for topic, n in st.received.items()),
+            ('sync_policy', 'exact' if self._exact else 'latest'),
+            ('model', self._model_source),
+        ]
+        status = DiagnosticStatus(
+            level=level, name=f'{self.get_fully_qualified_name().lstrip("/")}: inverse dynamics',
+            message=message, hardware_id=self._model_source,
+            values=[KeyValue(key=k, value=v) for k, v in values])
+        array = DiagnosticArray(status=[status])
+        array.header.stamp = now.to_msg()
+        self._pub_diag.publish(array)
+
+
+# ----- executable ----------------------------------------------------------------------------
+USAGE = f"""usage: {NODE_NAME} [--ros-args [-p NAME:=VALUE] [--params-file FILE] [-r FROM:=TO]]
+
+Inverse-dynamics feedforward node of the 6-RR-RP-RR manipulator (package rrrp_dynamics).
+Parameters: {', '.join(PARAMETERS)}.
+"""
+
+
+def _rcl_message(err) -> str:
+    """rcl's error text on one line, without its source locations."""
+    text = re.sub(r',? at /\S+:\d+', '', str(err))
+    return ' '.join(text.split())
+
+
+def _error(message: str) -> int:
+    print(f'{NODE_NAME}: error: {message}', file=sys.stderr, flush=True)
+    return 2
+
+
+def main(args=None) -> int:
+    """Console script ``inverse_dynamics_node``: spin until Ctrl-C / SIGTERM (exit 0);
+    a bad parameter or model file exits with one line on stderr and code 2."""
+    argv = sys.argv if args is None else list(args)
+    try:
+        extra = remove_ros_args(argv)[1:]
+    except Exception as err:   # noqa: BLE001 — RCLInvalidROSArgsError: bad --ros-args
+        return _error(_rcl_message(err))
+    if '-h' in extra or '--help' in extra:
+        print(USAGE, end='')
+        return 0
+    if extra:
+        return _error(f'unexpected arguments {extra} (ROS arguments go after --ros-args)')
+    try:
+        # The default signal handlers (SIGINT and SIGTERM) shut the context down, which
+        # ends spin() with ExternalShutdownException: both are a clean stop.
+        rclpy.init(args=argv)
+    except KeyboardInterrupt:
+        return 0
+    except Exception as err:   # noqa: BLE001 — RCLError: unparsable --ros-args, params file
+        return _error(_rcl_message(err))
+    node = None
+    try:
+        try:
+            node = InverseDynamicsNode()
+        except StartupError as err:
+            return _error(str(err))
+        except ParameterException as err:      # e.g. use_sim_time of a wrong type
+            return _error(f'bad parameter: {err}')
+        except Exception:
+            if not rclpy.ok():         # a signal arrived during start-up
+                return 0
+            raise
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,948 @@
+"""Tests of the ROS 2 node (issue 3) with real rclpy: no mocks of ROS.
+
+DDS stays on this machine (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST) in a domain of this
+module's own (41).  In-process tests spin the node under test in a background thread with its
+own executor and talk to it through a separate probe node (own executor, own thread); the
+console-script tests run the installed executable in a subprocess.  No timing assertions:
+every wait is a wait-for-condition with a generous timeout.
+"""
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import math
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+DOMAIN_ID = 41
+ROS_ENV = {'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST', 'ROS_DOMAIN_ID': str(DOMAIN_ID)}
+# Before rclpy is imported: every test module uses LOCALHOST, so this one is safe to set for
+# the whole process; the domain id is set by the fixture below (and passed to rclpy.init).
+os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+
+rclpy = pytest.importorskip('rclpy')
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: E402
+from geometry_msgs.msg import (AccelStamped, PoseStamped, TwistStamped,  # noqa: E402
+                               WrenchStamped)
+from rcl_interfaces.msg import ParameterType  # noqa: E402
+from rclpy.context import Context  # noqa: E402
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor  # noqa: E402
+from rclpy.node import Node  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from rclpy.parameter_client import AsyncParameterClient  # noqa: E402
+from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
+from rclpy.signals import SignalHandlerOptions  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+from std_msgs.msg import Float64MultiArray  # noqa: E402
+
+from rrrp_dynamics.dynamics import JOINT_NUMBERS, InverseDynamics  # noqa: E402
+from rrrp_dynamics.model import default_model_dict  # noqa: E402
+from rrrp_dynamics.node import (ACTUATOR_NAMES, JOINT_STATE_NAMES, NODE_NAME,  # noqa: E402
+                                REJECT_REASONS, InverseDynamicsNode, StartupError)
+from rrrp_dynamics.rotation import (matrix_to_quaternion, quaternion_to_matrix,  # noqa: E402
+                                    rpy_to_matrix)
+from rrrp_dynamics.trajectory import PAPER_TIMES, paper_condition  # noqa: E402
+
+TIMEOUT = 60.0          # s: generous, for a slow noisy machine
+REPO = Path(__file__).resolve().parents[1]
+NODE_CONFIG = REPO / 'config' / 'inverse_dynamics_node.yaml'
+SEC = 1_000_000_000
+HOME = (0.0, 0.0, 0.295)
+HOME_FORCE = 16.99994   # spec §5/§7: every leg at rest at home under gravity
+
+
+def wait_until(predicate, what, timeout=TIMEOUT, interval=0.005):
+    deadline = time.monotonic() + timeout
+    while True:
+        value = predicate()
+        if value:
+            return value
+        if time.monotonic() > deadline:
+            raise AssertionError(f'timed out after {timeout} s waiting for {what}')
+        time.sleep(interval)
+
+
+# ----- ROS plumbing ---------------------------------------------------------------------------
+@pytest.fixture(scope='module')
+def context():
+    saved = {key: os.environ.get(key) for key in ROS_ENV}
+    os.environ.update(ROS_ENV)
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=DOMAIN_ID, signal_handler_options=SignalHandlerOptions.NO)
+    yield ctx
+    ctx.try_shutdown()
+    for key, value in saved.items():
+        if value is None:
+            os.environ.pop(key, None)
+        else:
+            os.environ[key] = value
+
+
+class Spinner:
+    """A SingleThreadedExecutor spinning some nodes in a background thread."""
+
+    def __init__(self, ctx, *nodes):
+        self.executor = SingleThreadedExecutor(context=ctx)
+        for node in nodes:
+            self.executor.add_node(node)
+        self.error = None
+        self.thread = threading.Thread(target=self._run, daemon=True)
+        self.thread.start()
+
+    def _run(self):
+        try:
+            self.executor.spin()
+        except ExternalShutdownException:
+            pass
+        except BaseException as err:   # noqa: BLE001 — reported by stop()
+            self.error = err
+
+    def stop(self):
+        self.executor.shutdown(timeout_sec=10.0)
+        self.thread.join(timeout=10.0)
+        assert not self.thread.is_alive(), 'executor thread did not stop'
+        assert self.error is None, f'a callback raised: {self.error!r}'
+
+
+@dataclasses.dataclass
+class Setpoint:
+    """One setpoint as the probe sends it (vectors in the frames named)."""
+
+    stamp: int                                # ns
+    position: tuple = HOME
+    quat: tuple = (0.0, 0.0, 0.0, 1.0)        # x, y, z, w
+    twist: tuple | None = (0.0,) * 6
+    accel: tuple | None = (0.0,) * 6
+    wrench: tuple | None = (0.0,) * 6
+    pose_frame: str = 'base'
+    twist_frame: str = 'base'
+    accel_frame: str = 'base'
+    wrench_frame: str = 'base'
+    twist_stamp: int | None = None            # None: the pose's stamp
+    accel_stamp: int | None = None
+    wrench_stamp: int | None = None
+
+    def replace(self, **changes):
+        return dataclasses.replace(self, **changes)
+
+
+def _stamp(msg, ns):
+    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(int(ns), SEC)
+
+
+def _ns(stamp):
+    return stamp.sec * SEC + stamp.nanosec
+
+
+def pose_msg(sp):
+    msg = PoseStamped()
+    _stamp(msg, sp.stamp)
+    msg.header.frame_id = sp.pose_frame
+    p, o = msg.pose.position, msg.pose.orientation
+    p.x, p.y, p.z = map(float, sp.position)
+    o.x, o.y, o.z, o.w = map(float, sp.quat)
+    return msg
+
+
+def twist_msg(sp):
+    msg = TwistStamped()
+    _stamp(msg, sp.stamp if sp.twist_stamp is None else sp.twist_stamp)
+    msg.header.frame_id = sp.twist_frame
+    v = list(map(float, sp.twist))
+    (msg.twist.linear.x, msg.twist.linear.y, msg.twist.linear.z,
+     msg.twist.angular.x, msg.twist.angular.y, msg.twist.angular.z) = v
+    return msg
+
+
+def accel_msg(sp):
+    msg = AccelStamped()
+    _stamp(msg, sp.stamp if sp.accel_stamp is None else sp.accel_stamp)
+    msg.header.frame_id = sp.accel_frame
+    v = list(map(float, sp.accel))
+    (msg.accel.linear.x, msg.accel.linear.y, msg.accel.linear.z,
+     msg.accel.angular.x, msg.accel.angular.y, msg.accel.angular.z) = v
+    return msg
+
+
+def wrench_msg(sp):
+    msg = WrenchStamped()
+    _stamp(msg, sp.stamp if sp.wrench_stamp is None else sp.wrench_stamp)
+    msg.header.frame_id = sp.wrench_frame
+    v = list(map(float, sp.wrench))
+    (msg.wrench.force.x, msg.wrench.force.y, msg.wrench.force.z,
+     msg.wrench.torque.x, msg.wrench.torque.y, msg.wrench.torque.z) = v
+    return msg
+
+
+class Probe:
+    """The test side: publishes setpoints to a node's namespace, records its outputs."""
+
+    INPUTS = {'pose': (PoseStamped, 'pose_setpoint'), 'twist': (TwistStamped, 'twist_setpoint'),
+              'accel': (AccelStamped, 'accel_setpoint'), 'wrench': (WrenchStamped,
+                                                                    'external_wrench')}
+
+    def __init__(self, ctx, namespace, target=None, joint_wrenches=False, name='probe'):
+        self.namespace = namespace
+        self.target = target            # the node under test when in-process (or None)
+        self.node = Node(name, namespace=namespace + '_probe', context=ctx)
+        qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+        self.pubs = {name: self.node.create_publisher(kind, f'{namespace}/{topic}', qos)
+                     for name, (kind, topic) in self.INPUTS.items()}
+        self.forces, self.efforts, self.states, self.diagnostics = [], [], [], []
+        self.wrenches = {}
+        subs = [
+            self.node.create_subscription(Float64MultiArray, f'{namespace}/actuator_forces',
+                                          self.forces.append, qos),
+            self.node.create_subscription(JointState, f'{namespace}/actuator_efforts',
+                                          self.efforts.append, qos),
+            self.node.create_subscription(JointState, f'{namespace}/joint_states',
+                                          self.states.append, qos),
+            self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, qos),
+        ]
+        if joint_wrenches:
+            for j in range(1, 7):
+                for i in JOINT_NUMBERS:
+                    received = self.wrenches[j, i] = []
+                    subs.append(self.node.create_subscription(
+                        WrenchStamped, f'{namespace}/joint_wrenches/leg{j}/joint{i}',
+                        received.append, qos))
+        self.subs = subs
+        self.spinner = Spinner(ctx, self.node)
+
+    def _on_diag(self, msg):
+        for status in msg.status:
+            if status.name.startswith(self.namespace.lstrip('/') + '/'):
+                values = {kv.key: kv.value for kv in status.values}
+                self.diagnostics.append((status.level, status.message, values))
+
+    def wait_connected(self, timeout=TIMEOUT):
+        wait_until(lambda: all(p.get_subscription_count() > 0 for p in self.pubs.values())
+                   and all(s.get_publisher_count() > 0 for s in self.subs),
+                   f'the node in {self.namespace} to be connected', timeout)
+
+    def close(self):
+        self.spinner.stop()
+        self.node.destroy_node()
+
+    # ----- sending ---------------------------------------------------------------------
+    def _received(self):
+        return self.target.counters()
+
+    def publish_inputs(self, sp):
+        """Twist, accel and wrench of sp (those not None); in-process, wait until the node
+        has them, so that the pose that follows is computed with them."""
+        before = self._received() if self.target else None
+        sent = {}
+        for name, build in (('twist', twist_msg), ('accel', accel_msg), ('wrench', wrench_msg)):
+            if getattr(sp, name) is not None:
+                self.pubs[name].publish(build(sp))
+                sent[name] = 1
+        if self.target is not None:
+            wait_until(lambda: all(self._received()[f'received.{n}'] >= before[f'received.{n}'] + 1
+                                   for n in sent), 'the node to receive the inputs')
+
+    def send(self, sp):
+        self.publish_inputs(sp)
+        self.pubs['pose'].publish(pose_msg(sp))
+
+    def send_exact(self, sp, order):
+        """sync_policy exact: the wrench first (it is not part of the set), then pose,
+        twist and accel in the given order, without waiting in between."""
+        if sp.wrench is not None:
+            self.publish_inputs(sp.replace(twist=None, accel=None))
+        for name in order:
+            build = {'pose': pose_msg, 'twist': twist_msg, 'accel': accel_msg}[name]
+            self.pubs[name].publish(build(sp))
+
+    # ----- receiving -------------------------------------------------------------------
+    def wait_output(self, stamp, timeout=TIMEOUT):
+        """Wait for the efforts of ``stamp`` and the matching actuator_forces; returns the
+        index of that output."""
+        def done():
+            if not self.efforts or _ns(self.efforts[-1].header.stamp) != stamp:
+                return False
+            return len(self.forces) >= len(self.efforts)
+        wait_until(done, f'the output of stamp {stamp / SEC:.9f} s', timeout)
+        return len(self.efforts) - 1
+
+    def output_stamps(self):
+        return [_ns(msg.header.stamp) for msg in self.efforts]
+
+    def wait_diag(self, predicate, what, timeout=TIMEOUT):
+        """The newest diagnostics report (level, message, values) that satisfies predicate."""
+        def find():
+            for report in reversed(self.diagnostics[-5:]):
+                if predicate(*report):
+                    return report
+            return None
+        return wait_until(find, what, timeout)
+
+    def wait_counts(self, computed, **rejected):
+        """Diagnostics with these counters; checks that rejected = Σ rejected.<reason>."""
+        total = sum(rejected.values())
+
+        def ok(level, message, values):
+            return (values['computed'] == str(computed) and values['rejected'] == str(total)
+                    and all(values[f'rejected.{r}'] == str(n) for r, n in rejected.items()))
+        level, message, values = self.wait_diag(
+            ok, f'diagnostics with computed={computed}, rejected={rejected}')
+        by_reason = {k: int(v) for k, v in values.items() if k.startswith('rejected.')}
+        assert sum(by_reason.values()) == int(values['rejected'])
+        return level, message, values
+
+
+class Rig:
+    """A node under test in its own namespace and executor, plus its probe."""
+
+    def __init__(self, ctx, namespace, params, joint_wrenches=False):
+        overrides = [Parameter(name, value=value) for name, value in params.items()]
+        self.node = InverseDynamicsNode(context=ctx, namespace=namespace,
+                                        parameter_overrides=overrides)
+        self.spinner = Spinner(ctx, self.node)
+        self.probe = Probe(ctx, namespace, self.node, joint_wrenches=joint_wrenches)
+        self.probe.wait_connected()
+        self.params_client = None
+
+    def set_parameters(self, **params):
+        """Through the node's parameter service; returns the SetParametersResult list."""
+        if self.params_client is None:
+            self.params_client = AsyncParameterClient(self.probe.node,
+                                                      self.node.get_fully_qualified_name())
+            assert self.params_client.wait_for_services(timeout_sec=TIMEOUT)
+        future = self.params_client.set_parameters(
+            [Parameter(name, value=value) for name, value in params.items()])
+        wait_until(future.done, 'the parameter service')
+        return future.result().results
+
+    def close(self):
+        self.probe.close()
+        self.spinner.stop()
+        self.node.destroy_node()
+
+
+_namespaces = itertools.count()
+
+
+@pytest.fixture
+def rig(context):
+    rigs = []
+
+    def make(joint_wrenches=False, **params):
+        params.setdefault('diagnostics_period', 0.1)
+        made = Rig(context, f'/idn{next(_namespaces)}', params, joint_wrenches)
+        rigs.append(made)
+        return made
+    yield make
+    for made in rigs:
+        made.close()
+
+
+# ----- reference: the core offline --------------------------------------------------------
+def offline(setpoints, zero_motion=False, **options):
+    """Results of a fresh core over the setpoints, converting like the node does."""
+    dyn = InverseDynamics(**options)
+    results = []
+    for sp in setpoints:
+        rotation = quaternion_to_matrix(np.array(sp.quat))
+        wrench = None
+        if sp.wrench is not None:
+            wrench = np.array(sp.wrench, float)
+            if sp.wrench_frame == 'platform':
+                wrench = np.concatenate([rotation @ wrench[:3], rotation @ wrench[3:]])
+        twist = np.zeros(6) if zero_motion or sp.twist is None else sp.twist
+        accel = np.zeros(6) if zero_motion or sp.accel is None else sp.accel
+        results.append(dyn.solve(sp.position, rotation, twist, accel, wrench))
+    return results
+
+
+def paper_setpoints(condition=3, times=PAPER_TIMES, wrench_frame='base', start=1000):
+    """Spec §6 condition ``condition`` as setpoints stamped start + t (s)."""
+    out = []
+    for t, state, _, wrench in paper_condition(condition, times):
+        if wrench_frame == 'platform':      # the same wrench, expressed in P
+            r = state.rotation
+            wrench = np.concatenate([r.T @ wrench[:3], r.T @ wrench[3:]])
+        out.append(Setpoint(stamp=int(round((start + t) * SEC)),
+                            position=tuple(state.position),
+                            quat=tuple(matrix_to_quaternion(state.rotation)),
+                            twist=tuple(state.twist), accel=tuple(state.accel),
+                            wrench=tuple(wrench), wrench_frame=wrench_frame))
+    return out
+
+
+def assert_close(actual, expected, tol=1e-9, what=''):
+    actual, expected = np.asarray(actual, float), np.asarray(expected, float)
+    assert actual.shape == expected.shape, what
+    err = float(np.max(np.abs(actual - expected)))
+    assert err <= tol, f'{what}: max error {err:.3g} > {tol:g}'
+
+
+# ----- the paper's trajectory ---------------------------------------------------------------
+def test_paper_condition_3_matches_the_core(rig):
+    r = rig(joint_wrenches=True)
+    setpoints = paper_setpoints(3)
+    for sp in setpoints:
+        r.probe.send(sp)
+        r.probe.wait_output(sp.stamp)
+    expected = offline(setpoints)
+    probe = r.probe
+    wait_until(lambda: len(probe.states) == len(setpoints)
+               and all(len(v) == len(setpoints) for v in probe.wrenches.values()),
+               'joint states and joint wrenches of every setpoint')
+    # Exactly one output per setpoint, stamped with the setpoint's stamp.
+    assert probe.output_stamps() == [sp.stamp for sp in setpoints]
+    assert len(probe.forces) == len(setpoints)
+    assert [_ns(m.header.stamp) for m in probe.states] == [sp.stamp for sp in setpoints]
+    for k, (sp, res) in enumerate(zip(setpoints, expected)):
+        forces, efforts, states = probe.forces[k], probe.efforts[k], probe.states[k]
+        assert_close(forces.data, res.actuator_forces, what=f'actuator_forces t={sp.stamp}')
+        assert [d.label for d in forces.layout.dim] == ['leg']
+        assert forces.layout.dim[0].size == 6
+        assert list(efforts.name) == list(ACTUATOR_NAMES)
+        assert_close(efforts.effort, res.actuator_forces, what='actuator_efforts.effort')
+        assert_close(efforts.position, res.motion.q[:, 3], what='actuator_efforts.position')
+        assert_close(efforts.velocity, res.motion.qd[:, 3], what='actuator_efforts.velocity')
+        assert list(states.name) == list(JOINT_STATE_NAMES)
+        assert_close(states.position, res.motion.q.ravel(), what='joint_states.position')
+        assert_close(states.velocity, res.motion.qd.ravel(), what='joint_states.velocity')
+        for j in range(1, 7):
+            for b, i in enumerate(JOINT_NUMBERS):
+                msg = probe.wrenches[j, i][k]
+                assert msg.header.frame_id == f'leg{j}_joint{i}'
+                assert _ns(msg.header.stamp) == sp.stamp
+                w = msg.wrench
+                got = [w.force.x, w.force.y, w.force.z, w.torque.x, w.torque.y, w.torque.z]
+                assert_close(got, res.joint_wrenches[j - 1, b], what=f'leg{j}/joint{i}')
+            # Joint 4's force along its axis is the actuator force.
+            assert abs(probe.wrenches[j, 4][k].wrench.force.z - efforts.effort[j - 1]) <= 1e-9
+    r.probe.wait_counts(len(setpoints))
+
+
+def test_platform_frame_wrench_gives_the_same_forces(rig):
+    r = rig(publish_joint_wrenches=False)
+    times = PAPER_TIMES[::3]
+    in_platform = paper_setpoints(3, times, wrench_frame='platform')
+    for sp in in_platform:
+        r.probe.send(sp)
+        r.probe.wait_output(sp.stamp)
+    expected = offline(paper_setpoints(3, times, wrench_frame='base'))
+    assert r.probe.output_stamps() == [sp.stamp for sp in in_platform]
+    for msg, res in zip(r.probe.efforts, expected):
+        assert_close(msg.effort, res.actuator_forces, what='platform-frame wrench')
+
+
+def test_home_under_gravity(rig):
+    r = rig()
+    sp = Setpoint(stamp=5 * SEC)
+    r.probe.send(sp)
+    r.probe.wait_output(sp.stamp)
+    assert_close(r.probe.efforts[0].effort, [HOME_FORCE] * 6, tol=1e-5)
+    level, message, values = r.probe.wait_counts(1)
+    assert level == DiagnosticStatus.OK
+    assert set(f'rejected.{reason}' for reason in REJECT_REASONS) <= set(values)
+    for key in ('solver_iterations', 'solver_residual', 'ik_iterations', 'compute_time_last_ms',
+                'compute_time_mean_ms', 'compute_time_max_ms', 'input_age.twist_s',
+                'input_age.accel_s', 'input_age.wrench_s', 'last_error'):
+        assert key in values
+    assert float(values['solver_residual']) <= 1e-10
+    assert float(values['input_age.twist_s']) == 0.0
+    assert math.isfinite(float(values['compute_time_max_ms']))
+
+
+# ----- bad input ----------------------------------------------------------------------------
+NAN, INF = float('nan'), float('inf')
+
+
+def _wide_model(tmp_path):
+    """The paper model with a long stroke and no force bound: the yaw singularity is
+    reachable."""
+    data = default_model_dict()
+    data['joints']['stroke'] = [0.01, 5.0]
+    data['actuator']['max_force'] = 1e12
+    path = tmp_path / 'wide.yaml'
+    path.write_text(yaml.safe_dump(data))
+    return {'model_file': str(path)}
+
+
+SINGULAR_YAW = tuple(matrix_to_quaternion(rpy_to_matrix(0.0, 0.0, 1.60118)))
+
+# kind -> (node parameters or a function of tmp_path, mutation of a good setpoint, reason)
+BAD_INPUTS = {
+    'pose_nan': ({}, lambda sp: sp.replace(position=(NAN, 0.0, 0.295)), 'non_finite'),
+    'quaternion_inf': ({}, lambda sp: sp.replace(quat=(0.0, 0.0, 0.0, INF)), 'non_finite'),
+    'twist_nan': ({}, lambda sp: sp.replace(twist=(0.0, 0.0, 0.0, NAN, 0.0, 0.0)),
+                  'non_finite'),
+    'accel_inf': ({}, lambda sp: sp.replace(accel=(-INF, 0.0, 0.0, 0.0, 0.0, 0.0)),
+                  'non_finite'),
+    'wrench_nan': ({}, lambda sp: sp.replace(wrench=(0.0, 0.0, NAN, 0.0, 0.0, 0.0)),
+                   'non_finite'),
+    'quaternion_zero': ({}, lambda sp: sp.replace(quat=(0.0, 0.0, 0.0, 0.0)),
+                        'bad_quaternion'),
+    'quaternion_not_unit': ({}, lambda sp: sp.replace(quat=(0.0, 0.0, 0.0, 1.0001)),
+                            'bad_quaternion'),
+    'pose_frame': ({}, lambda sp: sp.replace(pose_frame='world'), 'wrong_frame'),
+    'pose_frame_empty': ({}, lambda sp: sp.replace(pose_frame=''), 'wrong_frame'),
+    'twist_frame': ({}, lambda sp: sp.replace(twist_frame='platform'), 'wrong_frame'),
+    'accel_frame': ({}, lambda sp: sp.replace(accel_frame='world'), 'wrong_frame'),
+    'wrench_frame': ({}, lambda sp: sp.replace(wrench_frame='tool0'), 'wrench_frame'),
+    'stamp_regression': ({}, lambda sp: sp.replace(stamp=sp.stamp - 2 * SEC),
+                         'stamp_regression'),
+    'stale_twist': ({}, lambda sp: sp.replace(twist_stamp=sp.stamp - SEC), 'stale_motion'),
+    'future_accel': ({}, lambda sp: sp.replace(accel_stamp=sp.stamp + SEC), 'stale_motion'),
+    'stroke_limit': ({}, lambda sp: sp.replace(position=(0.0, 0.0, 0.5)), 'stroke_limit'),
+    'unreachable': ({}, lambda sp: sp.replace(position=(0.0, 0.0, -0.3)), 'ik_not_converged'),
+    'platform_singularity': (_wide_model, lambda sp: sp.replace(quat=SINGULAR_YAW),
+                             'platform_singularity'),
+    'force_limit': ({'max_actuator_force': 100.0},
+                    lambda sp: sp.replace(wrench=(0.0, 0.0, -2000.0, 0.0, 0.0, 0.0)),
+                    'force_limit'),
+}
+
+
+@pytest.mark.parametrize('kind', list(BAD_INPUTS))
+def test_bad_input_is_rejected_counted_and_the_node_goes_on(rig, tmp_path, kind):
+    params, mutate, reason = BAD_INPUTS[kind]
+    r = rig(**(params(tmp_path) if callable(params) else params))
+    first, second = Setpoint(stamp=10 * SEC), Setpoint(stamp=12 * SEC)
+    bad = mutate(Setpoint(stamp=11 * SEC))
+    r.probe.send(first)
+    r.probe.wait_output(first.stamp)
+    r.probe.send(bad)
+    r.probe.send(second)
+    r.probe.wait_output(second.stamp)
+    # Outputs of one topic arrive in order: nothing came for the bad setpoint.
+    assert r.probe.output_stamps() == [first.stamp, second.stamp]
+    assert len(r.probe.forces) == 2
+    level, message, values = r.probe.wait_counts(2, **{reason: 1})
+    assert values['last_error'].startswith(reason + ':')
+    assert_close(r.probe.efforts[1].effort, [HOME_FORCE] * 6, tol=1e-5)
+    for msg in r.probe.forces + r.probe.efforts:
+        values_out = list(msg.data) if hasattr(msg, 'data') else list(msg.effort)
+        assert all(math.isfinite(v) for v in values_out)
+
+
+def test_last_rejected_setpoint_is_an_error_in_diagnostics(rig):
+    r = rig()
+    r.probe.send(Setpoint(stamp=SEC))
+    r.probe.wait_output(SEC)
+    r.probe.send(Setpoint(stamp=2 * SEC, position=(0.0, 0.0, 0.5)))
+    level, message, values = r.probe.wait_counts(1, stroke_limit=1)
+    assert level == DiagnosticStatus.ERROR
+    assert 'stroke_limit' in message
+
+
+def test_solver_not_converged_then_recovers(rig):
+    r = rig()
+    r.probe.send(Setpoint(stamp=SEC))
+    r.probe.wait_output(SEC)
+    assert all(res.successful for res in r.set_parameters(solver_rtol=1e-30))
+    r.probe.send(Setpoint(stamp=2 * SEC))
+    r.probe.wait_counts(1, solver_not_converged=1)
+    assert all(res.successful for res in r.set_parameters(solver_rtol=1e-10))
+    r.probe.send(Setpoint(stamp=3 * SEC))
+    r.probe.wait_output(3 * SEC)
+    assert r.probe.output_stamps() == [SEC, 3 * SEC]
+    r.probe.wait_counts(2, solver_not_converged=1)
+
+
+def test_missing_motion_is_rejected_until_it_arrives(rig):
+    r = rig()
+    r.probe.send(Setpoint(stamp=SEC, twist=None, accel=None, wrench=None))
+    r.probe.wait_counts(0, missing_motion=1)
+    r.probe.send(Setpoint(stamp=2 * SEC, accel=None, wrench=None))   # twist only: still no accel
+    r.probe.wait_counts(0, missing_motion=2)
+    good = Setpoint(stamp=3 * SEC, wrench=None)      # a missing wrench is no load
+    r.probe.send(good)
+    r.probe.wait_output(good.stamp)
+    assert r.probe.output_stamps() == [good.stamp]
+    assert_close(r.probe.efforts[0].effort, [HOME_FORCE] * 6, tol=1e-5)
+
+
+def test_quaternion_within_tolerance_and_equal_stamps_are_accepted(rig):
+    r = rig()
+    almost = Setpoint(stamp=SEC, quat=(0.0, 0.0, 0.0, 1.0 + 5e-7))
+    r.probe.send(almost)
+    r.probe.wait_output(SEC)
+    r.probe.send(Setpoint(stamp=SEC))      # equal stamp: allowed with sync_policy latest
+    wait_until(lambda: len(r.probe.efforts) == 2, 'the second output of the same stamp')
+    r.probe.wait_counts(2)
+
+
+def test_every_rejection_counts_once(rig):
+    """A mix of bad setpoints: Σ rejected.<reason> = rejected, computed + rejected = poses."""
+    r = rig()
+    kinds = ['pose_nan', 'quaternion_zero', 'pose_frame', 'stale_twist', 'stroke_limit',
+             'wrench_frame', 'twist_nan']
+    expected = {}
+    stamp = 100 * SEC
+    for kind in kinds:
+        _, mutate, reason = BAD_INPUTS[kind]
+        stamp += SEC
+        r.probe.send(Setpoint(stamp=stamp))
+        stamp += SEC
+        r.probe.send(mutate(Setpoint(stamp=stamp)))
+        expected[reason] = expected.get(reason, 0) + 1
+    stamp += SEC
+    r.probe.send(Setpoint(stamp=stamp))
+    r.probe.wait_output(stamp)
+    level, message, values = r.probe.wait_counts(len(kinds) + 1, **expected)
+    assert int(values['computed']) + int(values['rejected']) == int(values['received.pose'])
+
+
+# ----- stale inputs, missing_motion: zero, sync_policy: exact ------------------------------
+def test_stale_wrench_is_dropped_with_a_warning(rig):
+    r = rig(input_timeout=0.05)
+    load = (5.0, -3.0, -40.0, 0.5, 0.2, -0.1)
+    fresh = Setpoint(stamp=SEC, wrench=load)
+    stale = Setpoint(stamp=2 * SEC, wrench=load, wrench_stamp=2 * SEC - SEC // 2)
+    r.probe.send(fresh)
+    r.probe.wait_output(fresh.stamp)
+    r.probe.send(stale)
+    r.probe.wait_output(stale.stamp)
+    expected = offline([fresh, stale.replace(wrench=None)])
+    assert_close(r.probe.efforts[0].effort, expected[0].actuator_forces, what='with load')
+    assert_close(r.probe.efforts[1].effort, expected[1].actuator_forces, what='load dropped')
+    assert abs(r.probe.efforts[0].effort[0] - r.probe.efforts[1].effort[0]) > 1.0
+    level, message, values = r.probe.wait_counts(2)
+    assert values['wrench_dropped'] == '1'
+
+
+def test_stale_and_missing_motion_taken_as_zero(rig):
+    r = rig(missing_motion='zero')
+    setpoints = [sp.replace(twist=None, accel=None) for sp in paper_setpoints(2)[::5]]
+    for sp in setpoints:
+        r.probe.send(sp)
+        r.probe.wait_output(sp.stamp)
+    # A twist far from the pose's stamp is stale: also taken as zero.
+    moving = paper_setpoints(2)[-1]
+    stale = moving.replace(stamp=moving.stamp + 10 * SEC, twist_stamp=moving.stamp,
+                           accel_stamp=moving.stamp)
+    r.probe.send(stale)
+    r.probe.wait_output(stale.stamp)
+    expected = offline(setpoints + [stale], zero_motion=True)
+    for msg, res in zip(r.probe.efforts, expected):
+        assert_close(msg.effort, res.actuator_forces, what='quasi-static')
+    level, message, values = r.probe.wait_counts(len(setpoints) + 1)
+    assert int(values['motion_zeroed']) == 2 * len(setpoints) + 2
+
+
+def test_sync_policy_exact_matches_the_core_whatever_the_arrival_order(rig):
+    r = rig(sync_policy='exact', publish_joint_wrenches=False)
+    setpoints = paper_setpoints(3)
+    orders = list(itertools.permutations(('pose', 'twist', 'accel')))
+    for k, sp in enumerate(setpoints):
+        r.probe.send_exact(sp, orders[k % len(orders)])
+        r.probe.wait_output(sp.stamp)
+    assert r.probe.output_stamps() == [sp.stamp for sp in setpoints]
+    for msg, res in zip(r.probe.efforts, offline(setpoints)):
+        assert_close(msg.effort, res.actuator_forces, what='exact')
+    r.probe.wait_counts(len(setpoints))
+
+
+def test_sync_policy_exact_waits_for_the_matching_stamps(rig):
+    r = rig(sync_policy='exact', input_timeout=100.0)
+    a, b, c = Setpoint(stamp=SEC), Setpoint(stamp=2 * SEC), Setpoint(stamp=3 * SEC)
+    # a: the pose and a twist of another stamp only — not complete.
+    r.probe.send_exact(a.replace(wrench=None), ['pose'])
+    r.probe.send_exact(b.replace(wrench=None), ['twist'])
+    r.probe.send_exact(a.replace(wrench=None), ['accel'])
+    # b completes first: a can no longer be computed (its output would go back in time).
+    r.probe.send_exact(b.replace(wrench=None), ['accel', 'pose'])
+    r.probe.wait_output(b.stamp)
+    r.probe.wait_counts(1, missing_motion=1)
+    # A repeated stamp is refused; the next complete set is computed.
+    r.probe.send_exact(b.replace(wrench=None), ['pose'])
+    r.probe.send_exact(c.replace(wrench=None), ['twist', 'accel', 'pose'])
+    r.probe.wait_output(c.stamp)
+    assert r.probe.output_stamps() == [b.stamp, c.stamp]
+    level, message, values = r.probe.wait_counts(2, missing_motion=1, duplicate_stamp=1)
+    assert values['pending_setpoints'] == '0'
+
+
+def test_sync_policy_exact_never_publishes_back_in_time(rig):
+    r = rig(sync_policy='exact', input_timeout=100.0)
+    early, late = Setpoint(stamp=2 * SEC, wrench=None), Setpoint(stamp=3 * SEC, wrench=None)
+    r.probe.send_exact(late, ['pose'])
+    r.probe.send_exact(early, ['pose', 'twist'])     # older than a pending pose: waits too
+    r.probe.send_exact(late, ['twist', 'accel'])     # late completes first
+    r.probe.wait_output(late.stamp)
+    r.probe.wait_counts(1, missing_motion=1)        # early can no longer be published
+    r.probe.send_exact(early, ['accel'])             # too late: ignored
+    final = Setpoint(stamp=4 * SEC, wrench=None)
+    r.probe.send_exact(final, ['accel', 'twist', 'pose'])
+    r.probe.wait_output(final.stamp)
+    assert r.probe.output_stamps() == [late.stamp, final.stamp]
+    level, message, values = r.probe.wait_counts(2, missing_motion=1)
+    assert values['ignored_inputs'] == '1'
+
+
+def test_sync_policy_exact_rejects_poses_whose_motion_never_comes(rig):
+    r = rig(sync_policy='exact', input_timeout=0.5)
+    r.probe.send_exact(Setpoint(stamp=SEC, wrench=None), ['pose', 'twist'])   # no accel
+    later = Setpoint(stamp=3 * SEC, wrench=None)                              # > 0.5 s later
+    r.probe.send_exact(later, ['twist', 'accel', 'pose'])
+    r.probe.wait_output(later.stamp)
+    r.probe.wait_counts(1, missing_motion=1)
+
+
+# ----- parameters --------------------------------------------------------------------------
+def test_parameters_are_declared_with_descriptors(rig):
+    r = rig()
+    node = r.node
+    read_only = {'model_file', 'base_frame', 'platform_frame', 'gravity', 'formulation',
+                 'solver', 'max_actuator_force', 'qos_depth', 'diagnostics_period'}
+    changeable = {'solver_rtol', 'input_timeout', 'sync_policy', 'missing_motion',
+                  'publish_joint_wrenches', 'publish_joint_states', 'condition_warn'}
+    for name in read_only | changeable:
+        descriptor = node.describe_parameter(name)
+        assert descriptor.description, name
+        assert descriptor.read_only == (name in read_only), name
+    assert node.describe_parameter('input_timeout').floating_point_range
+    assert node.describe_parameter('qos_depth').integer_range
+    assert node.describe_parameter('gravity').type == ParameterType.PARAMETER_DOUBLE_ARRAY
+    assert node.get_parameter('model_file').value == ''
+    assert list(node.get_parameter('gravity').value) == [0.0, 0.0, -9.8]
+
+
+def test_bad_run_time_parameters_are_refused_with_a_reason(rig):
+    r = rig()
+    for name, value in (('sync_policy', 'sometimes'), ('missing_motion', 'maybe'),
+                        ('solver_rtol', 0.0), ('input_timeout', -1.0),
+                        ('condition_warn', 1e9), ('formulation', 'paper'),
+                        ('model_file', '/tmp/other.yaml'), ('input_timeout', 'soon')):
+        (result,) = r.set_parameters(**{name: value})
+        assert not result.successful, (name, value)
+        assert result.reason, (name, value)
+    assert r.node.get_parameter('sync_policy').value == 'latest'
+    (result,) = r.set_parameters(input_timeout=0.5)
+    assert result.successful
+    assert r.node.get_parameter('input_timeout').value == 0.5
+
+
+def test_joint_wrenches_can_be_switched_on_at_run_time(rig):
+    r = rig(publish_joint_wrenches=False)
+    fq = r.node.get_name(), r.node.get_namespace()
+
+    def wrench_topics():
+        topics = r.node.get_publisher_names_and_types_by_node(*fq)
+        return [name for name, _ in topics if '/joint_wrenches/' in name]
+    assert wrench_topics() == []
+    assert all(res.successful for res in r.set_parameters(publish_joint_wrenches=True))
+    assert len(wait_until(lambda: len(wrench_topics()) == 30 and wrench_topics(),
+                          'the 30 joint wrench publishers')) == 30
+    probe = Probe(r.probe.node.context, r.probe.namespace, None, joint_wrenches=True,
+                  name='wrench_probe')
+    try:
+        wait_until(lambda: all(s.get_publisher_count() > 0 for s in probe.subs[4:]),
+                   'joint wrench subscriptions to match')
+        sp = Setpoint(stamp=SEC)
+        r.probe.send(sp)
+        r.probe.wait_output(sp.stamp)
+        wait_until(lambda: all(len(v) == 1 for v in probe.wrenches.values()),
+                   'one wrench per joint')
+        for j in range(1, 7):
+            assert abs(probe.wrenches[j, 4][0].wrench.force.z
+                       - r.probe.efforts[0].effort[j - 1]) <= 1e-9
+    finally:
+        probe.close()
+
+
+def test_condition_warning_in_diagnostics(rig):
+    r = rig(condition_warn=50.0)       # home: leg condition ≈ 8.2, platform ≈ 108
+    r.probe.send(Setpoint(stamp=SEC))
+    r.probe.wait_output(SEC)
+    level, message, values = r.probe.wait_diag(
+        lambda lv, msg, vals: vals['computed'] == '1' and lv == DiagnosticStatus.WARN,
+        'a WARN report')
+    assert 'condition' in message
+    assert float(values['platform_condition']) > 50.0
+    assert 1.0 < float(values['leg_condition_max']) < 50.0
+    assert all(res.successful for res in r.set_parameters(condition_warn=1e3))
+    r.probe.wait_diag(lambda lv, msg, vals: lv == DiagnosticStatus.OK, 'an OK report')
+
+
+def test_start_up_errors_name_the_parameter(context, tmp_path):
+    bad_model = tmp_path / 'bad.yaml'
+    data = default_model_dict()
+    data['links']['L3']['inertia'] = [-8.8e-4, 8.8e-4, 3.0e-5]
+    bad_model.write_text(yaml.safe_dump(data))
+    cases = [({'formulation': 'fast'}, 'formulation'), ({'solver': 'qr'}, 'solver'),
+             ({'sync_policy': 'never'}, 'sync_policy'), ({'qos_depth': 0}, 'qos_depth'),
+             ({'gravity': [0.0, NAN, -9.8]}, 'gravity'), ({'base_frame': ''}, 'base_frame'),
+             ({'platform_frame': 'base'}, 'platform_frame'),
+             ({'model_file': str(tmp_path / 'missing.yaml')}, 'missing.yaml'),
+             ({'model_file': str(bad_model)}, 'links.L3.inertia')]
+    for params, needle in cases:
+        overrides = [Parameter(k, value=v) for k, v in params.items()]
+        with pytest.raises(StartupError, match=needle.replace('.', r'\.')):
+            InverseDynamicsNode(context=context, namespace='/idn_startup',
+                                parameter_overrides=overrides)
+
+
+# ----- the console script --------------------------------------------------------------------
+def _script():
+    path = Path(sys.executable).parent / NODE_NAME
+    if path.exists():
+        return str(path)
+    found = shutil.which(NODE_NAME)
+    if found:
+        return found
+    try:                                   # colcon: installed under lib/rrrp_dynamics
+        from ament_index_python.packages import get_package_prefix
+        path = Path(get_package_prefix('rrrp_dynamics')) / 'lib' / 'rrrp_dynamics' / NODE_NAME
+        if path.exists():
+            return str(path)
+    except Exception:   # noqa: BLE001 — not in an ament index
+        pass
+    pytest.skip(f'{NODE_NAME} console script not installed next to {sys.executable}')
+
+
+def _run_env():
+    env = dict(os.environ)
+    env.update(ROS_ENV)
+    env['PYTHONUNBUFFERED'] = '1'
+    return env
+
+
+def _answers(context, namespace, proc):
+    """Send home setpoints (one twist/accel stamp, equal pose stamps) until the node in a
+    subprocess answers; returns the first efforts message."""
+    probe = Probe(context, namespace)
+    try:
+        wait_until(lambda: proc.poll() is not None
+                   or (all(p.get_subscription_count() > 0 for p in probe.pubs.values())
+                       and probe.subs[1].get_publisher_count() > 0),
+                   'the subprocess node to connect')
+        assert proc.poll() is None, proc.communicate()[1]
+        sp = Setpoint(stamp=7 * SEC)
+        deadline = time.monotonic() + TIMEOUT
+        while not probe.efforts:
+            assert time.monotonic() < deadline, 'the subprocess node did not answer'
+            assert proc.poll() is None, proc.communicate()[1]
+            probe.send(sp)
+            time.sleep(0.2)
+        return probe.efforts[0]
+    finally:
+        probe.close()
+
+
+def _stop(proc, sig):
+    proc.send_signal(sig)
+    try:
+        out, err = proc.communicate(timeout=TIMEOUT)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        out, err = proc.communicate()
+        raise AssertionError(f'the node did not stop on {sig!r}: {err}')
+    return proc.returncode, err
+
+
+@pytest.mark.parametrize('form, sig', [('-p', signal.SIGINT), ('--params-file', signal.SIGINT),
+                                       ('--params-file', signal.SIGTERM)])
+def test_console_script_starts_answers_and_stops_cleanly(context, tmp_path, form, sig):
+    namespace = f'/idn_proc{next(_namespaces)}'
+    if form == '-p':
+        ros_args = ['-p', 'missing_motion:=zero', '-p', 'diagnostics_period:=0.5',
+                    '-p', 'gravity:=[0.0, 0.0, -9.8]']
+    else:
+        override = tmp_path / 'override.yaml'
+        override.write_text('/**/inverse_dynamics_node:\n  ros__parameters:\n'
+                            '    missing_motion: zero\n    input_timeout: 0.25\n')
+        ros_args = ['--params-file', str(NODE_CONFIG), '--params-file', str(override)]
+    proc = subprocess.Popen([_script(), '--ros-args', '-r', f'__ns:={namespace}', *ros_args],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env=_run_env())
+    try:
+        efforts = _answers(context, namespace, proc)
+        assert_close(efforts.effort, [HOME_FORCE] * 6, tol=1e-5)
+    finally:
+        code, err = _stop(proc, sig)
+    assert code == 0, err
+    assert 'Traceback' not in err, err
+
+
+def _broken_model(tmp_path):
+    data = default_model_dict()
+    data['links']['L3']['inertia'] = [-8.8e-4, 8.8e-4, 3.0e-5]
+    path = tmp_path / 'broken_model.yaml'
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+@pytest.mark.parametrize('case', ['broken_model', 'bad_choice', 'bad_type', 'out_of_range',
+                                  'missing_params_file'])
+def test_console_script_start_up_error_is_one_line_and_exit_2(tmp_path, case):
+    if case == 'broken_model':
+        path = _broken_model(tmp_path)
+        args, needles = ['-p', f'model_file:={path}'], [str(path), 'links.L3.inertia']
+    elif case == 'bad_choice':
+        args, needles = ['-p', 'solver:=qr'], ['solver', 'qr']
+    elif case == 'bad_type':
+        args, needles = ['-p', 'qos_depth:=deep'], ['qos_depth']
+    elif case == 'out_of_range':
+        args, needles = ['-p', 'input_timeout:=-1.0'], ['input_timeout']
+    else:
+        path = tmp_path / 'no_such_params.yaml'
+        args, needles = ['--params-file', str(path)], [str(path)]
+    proc = subprocess.run([_script(), '--ros-args', '-r', '__ns:=/idn_fail', *args],
+                          capture_output=True, text=True, env=_run_env(), timeout=TIMEOUT)
+    assert proc.returncode == 2, proc.stderr
+    lines = [line for line in proc.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1, proc.stderr
+    assert lines[0].startswith(f'{NODE_NAME}: error:'), lines[0]
+    for needle in needles:
+        assert needle in lines[0], (needle, lines[0])
+
+
+def test_console_script_refuses_stray_arguments_and_has_help():
+    proc = subprocess.run([_script(), 'model.yaml'], capture_output=True, text=True,
+                          env=_run_env(), timeout=TIMEOUT)
+    assert proc.returncode == 2
+    assert 'model.yaml' in proc.stderr and 'Traceback' not in proc.stderr
+    proc = subprocess.run([_script(), '--help'], capture_output=True, text=True,
+                          env=_run_env(), timeout=TIMEOUT)
+    assert proc.returncode == 0
+    assert 'model_file' in proc.stdout
+    proc = subprocess.run([_script(), '--ros-args', '-p', 'use_sim_time:=1'],
+                          capture_output=True, text=True, env=_run_env(), timeout=TIMEOUT)
+    assert proc.returncode == 2, proc.stderr
+    assert 'use_sim_time' in proc.stderr and 'Traceback' not in proc.stderr
+
+
+# ----- installed files ----------------------------------------------------------------------
+def test_node_config_file_lists_every_parameter_with_its_default():
+    from rrrp_dynamics.node import PARAMETERS
+    data = yaml.safe_load(NODE_CONFIG.read_text())
+    (key,) = data
+    assert key.endswith(NODE_NAME)
+    params = data[key]['ros__parameters']
+    assert set(params) == set(PARAMETERS)
+    for name, value in params.items():
+        default = PARAMETERS[name][0]
+        assert value == default, (name, value, default)
+
+
+def test_launch_file_compiles():
+    source = (REPO / 'launch' / 'inverse_dynamics.launch.py').read_text()
+    compile(source, 'inverse_dynamics.launch.py', 'exec')
+    try:
+        import launch_ros  # noqa: F401
+    except ImportError:
+        return
+    import importlib.util
+    spec = importlib.util.spec_from_file_location('idn_launch',
+                                                  REPO / 'launch' / 'inverse_dynamics.launch.py')
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    assert module.generate_launch_description().entities
