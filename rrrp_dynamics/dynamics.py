@@ -27,12 +27,12 @@ import scipy.sparse.linalg as spla
 from .errors import InputError, SolverError
 from .kinematics import ACTUATED_JOINT, LegKinematics, LegMotion
 from .model import N_LEGS, Model, default_model
-from .rotation import cross, quaternion_to_matrix
+from .rotation import cross, quaternion_to_matrix, skew
 
 FORMULATIONS = ('exact', 'paper')
-SOLVERS = ('gmres', 'direct')
+SOLVERS = ('gmres', 'direct', 'block')
 #: Frame index (0-based) of the joints that carry unknowns: joints 1, 2, 4, 5, 6.
-JOINT_FRAMES = (0, 1, 3, 4, 5)
+JOINT_FRAMES = [0, 1, 3, 4, 5]
 JOINT_NUMBERS = (1, 2, 4, 5, 6)
 #: GMRES iterations after which the preconditioner is refactorised at the current A.
 PRECONDITIONER_REFRESH_ITERATIONS = 2
@@ -73,6 +73,16 @@ class DynamicsResult:
     @property
     def q(self):
         return self.motion.q
+
+
+@dataclass(frozen=True)
+class BatchResult:
+    """Actuator forces of N setpoints (``InverseDynamics.solve_batch``)."""
+
+    actuator_forces: np.ndarray   # (N, 6) N
+    q: np.ndarray                 # (N, 6, 6) joint values
+    solver_iterations: np.ndarray  # (N,)
+    residual: np.ndarray          # (N,) ‖A·x − b‖ / ‖b‖
 
 
 class InverseDynamics:
@@ -164,6 +174,11 @@ class InverseDynamics:
             raise AssertionError('duplicate entries in the sparsity pattern')
         self._src = np.array(src)[order]
         self._sign = np.array(sign)[order]
+        # Entry k of every A adds data[k]·x[col_k] to row_k: a batch residual in one product.
+        self._entry_columns = cols[order]
+        self._entry_to_row = sp.csr_matrix((np.ones(len(order)), (rows[order],
+                                            np.arange(len(order)))),
+                                           shape=(self.size, len(order)))
         indptr = np.searchsorted(cols[order], np.arange(self.size + 1))
         self._matrix = sp.csc_matrix((np.zeros(len(order)), rows[order], indptr),
                                      shape=(self.size, self.size))
@@ -196,59 +211,115 @@ class InverseDynamics:
         motion = self.kinematics.motion(position, rotation, twist, accel)
         matrix = self.assemble(motion)
         rhs = self.right_hand_side(motion, position, rotation, twist, accel, wrench, g)
-        x, iterations, residual = self.solve_linear(matrix, rhs)
+        x, iterations, residual = self.solve_linear(matrix, rhs, motion)
         return self.result(motion, x, iterations, residual)
 
-    def assemble(self, motion: LegMotion):
-        """A of Eq. 22 for this configuration (the instance's matrix, refilled in place)."""
-        frames = list(JOINT_FRAMES)
-        self._values[1:91] = motion.origin[:, frames].ravel()
-        self._values[91:] = motion.rotation[:, frames].ravel()
-        self._matrix.data[:] = self._values[self._src] * self._sign
+    def solve_batch(self, positions, orientations, twists, accels, wrenches=None,
+                    gravity=None) -> BatchResult:
+        """Inverse dynamics of N setpoints at once (leading axis N on every argument;
+        orientations as quaternions (N, 4) or matrices (N, 3, 3)).  Kinematics and b are
+        vectorised over the setpoints; the ``block`` solver is too, ``gmres`` and ``direct``
+        solve one setpoint after the other.  Raises the first error of any setpoint (which
+        one is not said: solve one at a time to find it)."""
+        positions = _vector(positions, 3, 'position', batch=True)
+        count = positions.shape[0]
+        twists = _vector(twists, 6, 'twist', count)
+        accels = _vector(accels, 6, 'acceleration', count)
+        wrenches = (np.zeros((count, 6)) if wrenches is None
+                    else _vector(wrenches, 6, 'wrench', count))
+        g = self.gravity if gravity is None else _vector(gravity, 3, 'gravity')
+        _refuse_non_finite(position=positions, twist=twists, acceleration=accels,
+                           wrench=wrenches, gravity=g)
+        rotations = _rotation(orientations, count)
+        motion = self.kinematics.motion(positions, rotations, twists, accels)
+        rhs = self.right_hand_side(motion, positions, rotations, twists, accels, wrenches, g)
+        values = self.assembly_values(motion)
+        if self.solver == 'block':
+            x = self._block_solve(motion, rhs)
+            iterations = np.ones(count, dtype=int)
+        else:
+            x, iterations = np.empty_like(rhs), np.empty(count, dtype=int)
+            for k in range(count):
+                x[k], iterations[k], _ = self.solve_linear(self.assemble(motion, values[k]),
+                                                           rhs[k])
+        residual = self._batch_residual(values, x, rhs)
+        if not np.max(residual) <= self.rtol:
+            raise SolverError(f'{self.solver} did not reach the relative residual '
+                              f'{self.rtol:g} (got {np.max(residual):.3g})')
+        forces = self._actuator_forces(x, motion)
+        self._check_force_limit(forces)
+        return BatchResult(forces, motion.q, iterations, residual)
+
+    def _batch_residual(self, values, x, rhs):
+        """‖A_k x_k − b_k‖ / ‖b_k‖ of every setpoint k."""
+        data = values[:, self._src] * self._sign
+        product = (self._entry_to_row @ (data * x[:, self._entry_columns]).T).T
+        norm = np.linalg.norm(rhs, axis=1)
+        return np.linalg.norm(product - rhs, axis=1) / np.where(norm > 0, norm, 1.0)
+
+    def assembly_values(self, motion: LegMotion):
+        """The values A is gathered from: [1, r_ij (6·5·3), R_ij (6·5·9)], (..., 361)."""
+        batch = motion.q.shape[:-2]
+        values = np.empty(batch + (1 + 90 + 270,))
+        values[..., 0] = 1.0
+        values[..., 1:91] = motion.origin[..., JOINT_FRAMES, :].reshape(batch + (90,))
+        values[..., 91:] = motion.rotation[..., JOINT_FRAMES, :, :].reshape(batch + (270,))
+        return values
+
+    def assemble(self, motion: LegMotion, values=None):
+        """A of Eq. 22 for one configuration (the instance's matrix, refilled in place)."""
+        values = self.assembly_values(motion) if values is None else values
+        self._matrix.data[:] = values[self._src] * self._sign
         return self._matrix
 
     def right_hand_side(self, motion: LegMotion, position, rotation, twist, accel, wrench,
                         gravity):
-        """b of Eq. 21: inertial and gravity terms of every body, the applied wrench."""
-        rot = motion.rotation[:, :5]
-        com = motion.com[:, :5]
+        """b of Eq. 21: inertial and gravity terms of every body, the applied wrench
+        (..., size) — one setpoint or a batch."""
+        rot = motion.rotation[..., :5, :, :]
+        com = motion.com
         # Newton terms G = m (p̈_C − g) (Eq. 18) and Euler terms N = I ω̇ + ω × I ω in B.
-        inertial = self._mass[:, None] * (motion.com_acceleration[:, :5] - gravity)
-        euler = _euler_term(rot, self._inertia, motion.omega[:, :5], motion.omega_dot[:, :5])
+        inertial = self._mass[:, None] * (motion.com_acceleration - gravity[..., None, None, :])
+        euler = _euler_term(rot, self._inertia, motion.omega[..., :5, :],
+                            motion.omega_dot[..., :5, :])
         moment = euler + cross(com, inertial)            # about O_B: N + r̃_B,C·G
         # Platform (Eq. 8): p̈_CMP = p̈ + ω̇ × c + ω × (ω × c).
-        w, alpha = twist[3:], accel[3:]
+        w, alpha = twist[..., 3:], accel[..., 3:]
         c = rotation @ self._mp_com
-        mp_inertial = self._mp_mass * (accel[:3] + cross(alpha, c) + cross(w, cross(w, c))
-                                       - gravity)
+        mp_inertial = self._mp_mass * (accel[..., :3] + cross(alpha, c)
+                                       + cross(w, cross(w, c)) - gravity)
         mp_euler = _euler_term(rotation, self._mp_inertia, w, alpha)
-        force_on, moment_on = wrench[:3], wrench[3:]
-        b = np.empty(self.size)
+        force_on, moment_on = wrench[..., :3], wrench[..., 3:]
+        batch = np.shape(position)[:-1]
+        b = np.empty(batch + (self.size,))
         # Bodies L1, L_s = {L2, L3}, L4, L5 of every leg, rows ordered [body, leg, xyz].
-        bodies = b[:72].reshape(4, N_LEGS, 3)
-        bodies[:] = inertial[:, _BODY_LINKS].transpose(1, 0, 2)
-        bodies[1] += inertial[:, 2]
-        bodies = b[75:147].reshape(4, N_LEGS, 3)
-        bodies[:] = moment[:, _BODY_LINKS].transpose(1, 0, 2)
-        bodies[1] += moment[:, 2]
-        b[72:75] = mp_inertial - force_on                                  # Eq. 20
-        b[147:150] = (mp_euler + cross(position + c, mp_inertial)
-                      - cross(position, force_on) - moment_on)
+        for rows, per_link in ((slice(0, 72), inertial), (slice(75, 147), moment)):
+            bodies = per_link[..., _BODY_LINKS, :]
+            bodies[..., 1, :] += per_link[..., 2, :]
+            b[..., rows] = np.swapaxes(bodies, -2, -3).reshape(batch + (72,))
+        b[..., 72:75] = mp_inertial - force_on                             # Eq. 20
+        b[..., 147:150] = (mp_euler + cross(position + c, mp_inertial)
+                           - cross(position, force_on) - moment_on)
         if self.formulation == 'exact':
             # L3 alone about O_3, along Z_3 (spec §5).
-            z3 = rot[:, 2, :, 2]
-            lever = com[:, 2] - motion.origin[:, 2]
-            b[150:] = np.sum(z3 * (euler[:, 2] + cross(lever, inertial[:, 2])), axis=1)
+            z3 = rot[..., 2, :, 2]
+            lever = com[..., 2, :] - motion.origin[..., 2, :]
+            b[..., 150:] = np.einsum('...c,...c->...', z3,
+                                     euler[..., 2, :] + cross(lever, inertial[..., 2, :]))
         return b
 
     # ----- linear solvers --------------------------------------------------------------
-    def solve_linear(self, matrix, rhs):
-        """x of A·x = b with the configured solver: (x, iterations, relative residual)."""
+    def solve_linear(self, matrix, rhs, motion=None):
+        """x of A·x = b with the configured solver: (x, iterations, relative residual).
+        ``block`` needs the motion A was assembled from."""
         b_norm = float(np.linalg.norm(rhs))
         if b_norm == 0.0:
             return np.zeros(self.size), 0, 0.0
         if self.solver == 'direct':
             x = _factorize(matrix).solve(rhs)
+            iterations = 1
+        elif self.solver == 'block':
+            x = self._block_solve(motion, rhs)
             iterations = 1
         else:
             x, iterations = self._gmres(matrix, rhs, b_norm)
@@ -289,26 +360,99 @@ class InverseDynamics:
                 break
         return x, iterations
 
+    def _block_solve(self, motion: LegMotion, rhs):
+        """A·x = b by block elimination, vectorised over legs (and setpoints).
+
+        The Newton rows chain the joint forces of a leg: f_k = f_6 + g_k with g_k the sum of
+        the Newton terms of the bodies from joint k to the platform.  The Euler rows then
+        hold f_6 and the moment components t_1…t_6 (13 unknowns, 12 rows); with the row
+        Z_4·f_4 = s the leg's system K is square, and its solution is u + s·n.  The
+        platform's six rows are then a 6×6 system for the six actuator forces s.
+        """
+        batch = rhs.shape[:-1]
+        origin = motion.origin[..., JOINT_FRAMES, :]                       # r_k (..., 6, 5, 3)
+        axes = motion.rotation[..., JOINT_FRAMES, :, :]                    # (..., 6, 5, 3, 3)
+        tangent = axes[..., :2]                                            # [X_k Y_k]
+        z4 = motion.rotation[..., ACTUATED_JOINT, :, 2]
+        newton = np.swapaxes(rhs[..., :72].reshape(batch + (4, N_LEGS, 3)), -2, -3)
+        euler = np.swapaxes(rhs[..., 75:147].reshape(batch + (4, N_LEGS, 3)), -2, -3)
+        g = np.zeros(batch + (N_LEGS, 5, 3))
+        g[..., :4, :] = np.add.accumulate(newton[..., ::-1, :], axis=-2)[..., ::-1, :]
+        r_g = cross(origin, g)
+        h = euler - r_g[..., :4, :] + r_g[..., 1:, :]
+        axial = np.zeros(batch + (N_LEGS,))
+        if self.formulation == 'exact':
+            axial = -rhs[..., 150:]                                         # τ_4jz
+            h[..., 1, :] += axial[..., None] * z4                           # −Z_4 τ_4jz in L_s
+            h[..., 2, :] -= axial[..., None] * z4                           # +Z_4 τ_4jz in L4
+        k = np.zeros(batch + (N_LEGS, 13, 13))
+        k[..., :12, :3] = skew(origin[..., :4, :] - origin[..., 1:, :]).reshape(
+            batch + (N_LEGS, 12, 3))
+        for body in range(4):
+            rows = slice(3 * body, 3 * body + 3)
+            k[..., rows, 3 + 2 * body:5 + 2 * body] = tangent[..., body, :, :]
+            k[..., rows, 5 + 2 * body:7 + 2 * body] = -tangent[..., body + 1, :, :]
+        k[..., 12, :3] = z4
+        columns = np.zeros(batch + (N_LEGS, 13, 2))
+        columns[..., :12, 0] = h.reshape(batch + (N_LEGS, 12))
+        columns[..., 12, 0] = -np.einsum('...c,...c->...', z4, g[..., 2, :])
+        columns[..., 12, 1] = 1.0
+        try:
+            y = np.linalg.solve(k, columns)
+        except np.linalg.LinAlgError:
+            raise SolverError('a leg block of the Newton–Euler matrix is singular') from None
+        u, n = y[..., 0], y[..., 1]
+        r6, e6 = origin[..., 4, :], tangent[..., 4, :, :]
+        platform = lambda v: np.concatenate(                               # noqa: E731
+            [v[..., :3], cross(r6, v[..., :3]) + (e6 @ v[..., 11:13, None])[..., 0]], axis=-1)
+        schur = np.swapaxes(platform(n), -1, -2)                           # (..., 6, 6 legs)
+        target = np.concatenate([rhs[..., 72:75], rhs[..., 147:150]], axis=-1)
+        try:
+            s = np.linalg.solve(schur, (target - np.sum(platform(u), axis=-2))[..., None])
+        except np.linalg.LinAlgError:
+            raise SolverError('the platform block of the Newton–Euler matrix is singular'
+                              ) from None
+        y = u + s * n
+        x = np.empty(batch + (self.size,))
+        forces = y[..., None, :3] + g                                      # f_k = f_6 + g_k
+        x[..., :90] = np.moveaxis(forces, -3, -2).reshape(batch + (90,))
+        moments = y[..., 3:13].reshape(batch + (N_LEGS, 5, 2))
+        x[..., 90:150] = np.moveaxis(moments, -3, -2).reshape(batch + (60,))
+        if self.formulation == 'exact':
+            x[..., 150:] = axial
+        return x
+
     # ----- results ---------------------------------------------------------------------
     def result(self, motion, x, iterations, residual) -> DynamicsResult:
         """Actuator forces, joint wrenches and figures from a solution x."""
+        actuator = self._actuator_forces(x, motion)
+        self._check_force_limit(actuator)
         forces = x[:90].reshape(5, N_LEGS, 3).transpose(1, 0, 2)             # (6, 5, 3)
         components = x[90:150].reshape(5, N_LEGS, 2).transpose(1, 0, 2)      # (6, 5, 2)
-        axes = motion.rotation[:, list(JOINT_FRAMES)]                        # (6, 5, 3, 3)
+        axes = motion.rotation[:, JOINT_FRAMES]                              # (6, 5, 3, 3)
         moments = (axes[..., :2] @ components[..., None])[..., 0]            # τx X + τy Y
         if self.formulation == 'exact':
             moments[:, 2] += x[150:, None] * axes[:, 2, :, 2]                # + τ_4jz Z_4j
-        actuator = np.sum(forces[:, 2] * motion.rotation[:, ACTUATED_JOINT, :, 2], axis=1)
-        limit = self.max_actuator_force
-        if not np.all(np.abs(actuator) <= limit):
-            leg = int(np.argmax(~(np.abs(actuator) <= limit)))
-            raise SolverError(f'leg {leg + 1}: actuator force {actuator[leg]:.6g} N beyond the '
-                              f'plausibility bound ±{limit:g} N', 'force_limit')
         local = np.concatenate([
             (forces[..., None, :] @ axes)[..., 0, :],                        # Rᵀ f
             (moments[..., None, :] @ axes)[..., 0, :]], axis=2)              # Rᵀ τ
         return DynamicsResult(actuator, forces, moments, local, motion, x.copy(), iterations,
                               residual)
+
+    @staticmethod
+    def _actuator_forces(x, motion):
+        """f_4jz = f_4j · Z_4j (paper Eq. 27): x[36 + 3j : 39 + 3j] (0-based) along Z_4j."""
+        f4 = x[..., 36:54].reshape(x.shape[:-1] + (N_LEGS, 3))
+        return np.einsum('...c,...c->...', f4, motion.rotation[..., ACTUATED_JOINT, :, 2])
+
+    def _check_force_limit(self, actuator):
+        limit = self.max_actuator_force
+        if not np.max(np.abs(actuator)) <= limit:
+            leg = int(np.argmax(~(np.abs(actuator) <= limit))) % N_LEGS
+            value = actuator.reshape(-1, N_LEGS)[:, leg]
+            value = value[np.argmax(np.abs(value))]
+            raise SolverError(f'leg {leg + 1}: actuator force {value:.6g} N beyond the '
+                              f'plausibility bound ±{limit:g} N', 'force_limit')
 
 
 class _Counter:
@@ -341,30 +485,42 @@ def _euler_term(rotation, principal, omega, omega_dot):
     return (rotation @ local[..., None])[..., 0]
 
 
-def _vector(value, size, name):
+def _vector(value, size, name, batch=None):
+    """A float array of shape (size,), or (N, size) with batch=N (batch=True: any N)."""
     arr = np.asarray(value, dtype=float)
-    if arr.shape != (size,):
-        raise InputError(f'{name} must have {size} components, got shape {arr.shape}')
+    if batch is None:
+        expected_ok = arr.shape == (size,)
+        expected = f'{size} components'
+    else:
+        expected_ok = (arr.ndim == 2 and arr.shape[1] == size
+                       and (batch is True or arr.shape[0] == batch))
+        expected = f'shape (N, {size})' if batch is True else f'shape ({batch}, {size})'
+    if not expected_ok:
+        raise InputError(f'{name} must have {expected}, got shape {arr.shape}')
     return arr
 
 
 def _refuse_non_finite(**fields):
     for name, arr in fields.items():
         if not np.all(np.isfinite(arr)):
-            raise InputError(f'{name} has a non-finite value: {arr.tolist()}', 'non_finite')
+            bad = arr if arr.ndim == 1 else arr[~np.all(np.isfinite(arr), axis=-1)][0]
+            raise InputError(f'{name} has a non-finite value: {bad.tolist()}', 'non_finite')
 
 
-def _rotation(orientation):
-    """A proper rotation matrix from a unit quaternion (x, y, z, w) or a rotation matrix."""
+def _rotation(orientation, batch=None):
+    """Proper rotation matrices from unit quaternions (x, y, z, w) or rotation matrices;
+    one (batch None) or N of them."""
     arr = np.asarray(orientation, dtype=float)
-    if arr.shape == (4,):
+    lead = () if batch is None else (batch,)
+    if arr.shape == lead + (4,):
         return quaternion_to_matrix(arr)
-    if arr.shape == (3, 3):
+    if arr.shape == lead + (3, 3):
         if not np.all(np.isfinite(arr)):
             raise InputError('rotation matrix has a non-finite value', 'non_finite')
-        if np.max(np.abs(arr.T @ arr - np.eye(3))) > 1e-6 or np.linalg.det(arr) < 0:
+        gram = np.swapaxes(arr, -1, -2) @ arr
+        if np.max(np.abs(gram - np.eye(3))) > 1e-6 or np.min(np.linalg.det(arr)) < 0:
             raise InputError('rotation matrix is not a proper rotation (RᵀR ≠ I or det < 0)',
                              'bad_rotation')
         return arr
-    raise InputError(f'orientation must be a quaternion (4,) or a rotation matrix (3, 3), '
-                     f'got shape {arr.shape}')
+    raise InputError(f'orientation must be quaternions {lead + (4,)} or rotation matrices '
+                     f'{lead + (3, 3)}, got shape {arr.shape}')

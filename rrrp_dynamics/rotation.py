@@ -16,9 +16,18 @@ _LEVI_CIVITA[0, 2, 1] = _LEVI_CIVITA[2, 1, 0] = _LEVI_CIVITA[1, 0, 2] = -1.0
 
 
 def cross(a, b):
-    """a × b over the last axis, broadcasting (about 4× cheaper than np.cross on the
-    small arrays of this package)."""
-    return np.einsum('ijk,...j,...k->...i', _LEVI_CIVITA, a, b)
+    """a × b over the last axis, broadcasting.  On the small arrays of one setpoint an
+    einsum with the Levi-Civita tensor is about 4× cheaper than np.cross; on batches the
+    component formula is."""
+    if a.size + b.size <= 256:
+        return np.einsum('ijk,...j,...k->...i', _LEVI_CIVITA, a, b)
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out[..., 0] = a1 * b2 - a2 * b1
+    out[..., 1] = a2 * b0 - a0 * b2
+    out[..., 2] = a0 * b1 - a1 * b0
+    return out
 
 
 def skew(v):
@@ -52,22 +61,25 @@ def rpy_to_matrix(roll, pitch, yaw):
 
 
 def quaternion_to_matrix(quaternion, tolerance=QUATERNION_NORM_TOLERANCE):
-    """Rotation matrix of a unit quaternion (x, y, z, w); refuses a non-unit one."""
+    """Rotation matrix of a unit quaternion (x, y, z, w), or of each of (..., 4) of them;
+    refuses a non-unit one (never normalises silently)."""
     q = np.asarray(quaternion, dtype=float)
-    if q.shape != (4,):
+    if q.shape[-1:] != (4,):
         raise InputError(f'quaternion must have 4 components (x, y, z, w), got {q.shape}')
     if not np.all(np.isfinite(q)):
         raise InputError(f'quaternion has a non-finite value: {q.tolist()}', 'non_finite')
-    norm = float(np.sqrt(q @ q))
-    if abs(norm - 1.0) > tolerance:
-        raise InputError(f'quaternion norm is {norm:.9g}, not 1 (tolerance {tolerance:g})',
+    norm = np.sqrt(np.einsum('...i,...i->...', q, q))
+    if not np.max(np.abs(norm - 1.0)) <= tolerance:
+        worst = float(norm.flat[np.argmax(np.abs(norm - 1.0))])
+        raise InputError(f'quaternion norm is {worst:.9g}, not 1 (tolerance {tolerance:g})',
                          'bad_quaternion')
-    x, y, z, w = q / norm
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ])
+    q = q / norm[..., None]
+    x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    m = np.empty(q.shape[:-1] + (3, 3))
+    m[..., 0, 0], m[..., 0, 1], m[..., 0, 2] = 1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)
+    m[..., 1, 0], m[..., 1, 1], m[..., 1, 2] = 2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)
+    m[..., 2, 0], m[..., 2, 1], m[..., 2, 2] = 2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)
+    return m
 
 
 def matrix_to_quaternion(rotation):
