@@ -6,7 +6,7 @@ import pytest
 
 import reference_dynamics as ref
 from rrrp_dynamics.dynamics import InverseDynamics, JOINT_NUMBERS
-from rrrp_dynamics.errors import InputError, SolverError
+from rrrp_dynamics.errors import InputError, KinematicsError, SolverError
 from rrrp_dynamics.model import default_model_dict, model_from_dict
 from rrrp_dynamics.rotation import rpy_to_matrix
 from rrrp_dynamics.trajectory import (PAPER_TIMES, SinusoidalMotion, paper_condition,
@@ -299,3 +299,70 @@ def test_rotation_matrix_and_quaternion_inputs_agree():
 
 def test_paper_times_are_the_papers():
     assert len(PAPER_TIMES) == 31 and PAPER_TIMES[0] == 0.0 and PAPER_TIMES[-1] == 3.0
+
+
+@pytest.mark.parametrize('formulation', ['exact', 'paper'])
+def test_block_elimination_equals_sparse_lu(formulation):
+    block = InverseDynamics(formulation=formulation, solver='block')
+    direct = InverseDynamics(formulation=formulation, solver='direct')
+    motion = SinusoidalMotion.random(np.random.default_rng(41), frequency_range=(1.0, 3.0))
+    for t in np.linspace(0, 2, 9):
+        state = motion.state(t)
+        wrench = np.array([5.0, -3.0, 2.0, 0.2, -0.1, 0.3])
+        a = block.solve(state.position, state.rotation, state.twist, state.accel, wrench)
+        b = direct.solve(state.position, state.rotation, state.twist, state.accel, wrench)
+        np.testing.assert_allclose(a.x, b.x, rtol=0, atol=1e-11 * np.max(np.abs(b.x)))
+        assert a.residual <= 1e-13
+
+
+def _stack(states, wrench):
+    from rrrp_dynamics.rotation import matrix_to_quaternion
+    return (np.array([s.position for s in states]),
+            np.array([matrix_to_quaternion(s.rotation) for s in states]),
+            np.array([s.twist for s in states]), np.array([s.accel for s in states]),
+            np.tile(wrench, (len(states), 1)))
+
+
+@pytest.mark.parametrize('solver', ['block', 'gmres', 'direct'])
+def test_a_batch_equals_one_setpoint_at_a_time(solver):
+    states = [paper_state(t) for t in np.linspace(0, 3, 40)]
+    wrench = np.array([1.0, 2.0, -4.0, 0.1, 0.0, -0.2])
+    batch = InverseDynamics(solver=solver).solve_batch(*_stack(states, wrench))
+    single = InverseDynamics(solver='direct')
+    for k, s in enumerate(states):
+        expected = single.solve(s.position, s.rotation, s.twist, s.accel, wrench)
+        np.testing.assert_allclose(batch.actuator_forces[k], expected.actuator_forces,
+                                   rtol=0, atol=1e-9)
+        np.testing.assert_allclose(batch.q[k], expected.q, rtol=0, atol=1e-11)
+    assert np.max(batch.residual) <= 1e-10
+
+
+def test_batch_against_the_virtual_power_reference():
+    motion = SinusoidalMotion.random(np.random.default_rng(43))
+    states = [motion.state(t) for t in (0.2, 1.4)]
+    wrench = np.array([-6.0, 4.0, 9.0, 0.3, 0.2, -0.1])
+    batch = InverseDynamics(solver='block', gravity=TILTED).solve_batch(*_stack(states, wrench))
+    for k, s in enumerate(states):
+        assert_forces_close(batch.actuator_forces[k], reference_forces(s, wrench, TILTED), 1e-8)
+
+
+def test_batch_refuses_bad_rows():
+    states = [paper_state(t) for t in (0.0, 0.5, 1.0)]
+    p, q, tw, ac, w = _stack(states, ZERO)
+    dyn = InverseDynamics(solver='block')
+    bad = tw.copy()
+    bad[1, 4] = np.nan
+    with pytest.raises(InputError) as caught:
+        dyn.solve_batch(p, q, bad, ac, w)
+    assert caught.value.reason == 'non_finite'
+    bad = q.copy()
+    bad[2] *= 1.1
+    with pytest.raises(InputError) as caught:
+        dyn.solve_batch(p, bad, tw, ac, w)
+    assert caught.value.reason == 'bad_quaternion'
+    far = p.copy()
+    far[0, 2] = 0.5
+    with pytest.raises(KinematicsError):
+        dyn.solve_batch(far, q, tw, ac, w)
+    with pytest.raises(InputError, match='shape'):
+        dyn.solve_batch(p, q, tw[:2], ac, w)
