@@ -13,7 +13,7 @@ values.  ``gmres`` solves it with scipy's GMRES, warm-started and left-precondit
 sparse LU of a recent A;
 ``direct`` factorises every A.  Both check the true relative residual.  GMRES starts from
 the linear extrapolation of the last two solutions and refactorises its preconditioner when
-it needs more than two iterations (about one setpoint in twenty on a 1 kHz stream).
+it has aged (see ``_gmres``): about one setpoint in twenty on the paper's 1 kHz stream.
 """
 from __future__ import annotations
 
@@ -127,6 +127,7 @@ class InverseDynamics:
         self.kinematics.reset()
         self._solutions = []            # the last two solutions x, newest last
         self._preconditioner = None
+        self._fresh_iterations = None   # GMRES iterations just after the last refresh
 
     # ----- the sparsity pattern (built once) ------------------------------------------
     def _build_pattern(self):
@@ -340,8 +341,11 @@ class InverseDynamics:
         return self._solutions[0] if self._solutions else np.zeros(self.size)
 
     def _gmres(self, matrix, rhs, b_norm):
+        """GMRES with the lagged LU preconditioner; the LU is refactorised when GMRES fails,
+        or when it needs more iterations than just after the last refactorisation (the
+        preconditioner has aged) and more than PRECONDITIONER_REFRESH_ITERATIONS."""
         if self._preconditioner is None:
-            self._preconditioner = _preconditioner(matrix)
+            self._refresh_preconditioner(matrix)
         iterations = 0
         x = self._warm_start()
         for attempt in range(2):
@@ -352,13 +356,20 @@ class InverseDynamics:
                               callback_type='pr_norm')
             iterations += counter.count
             converged = np.linalg.norm(matrix @ x - rhs) <= self.rtol * 1e-1 * b_norm
-            if converged and counter.count <= PRECONDITIONER_REFRESH_ITERATIONS:
+            if self._fresh_iterations is None:
+                self._fresh_iterations = counter.count
+            aged = counter.count > max(PRECONDITIONER_REFRESH_ITERATIONS,
+                                       self._fresh_iterations)
+            if converged and not aged:
                 break
-            # Slow or failed: the lagged preconditioner has aged; factorise the current A.
-            self._preconditioner = _preconditioner(matrix)
+            self._refresh_preconditioner(matrix)
             if converged:
                 break
         return x, iterations
+
+    def _refresh_preconditioner(self, matrix):
+        self._preconditioner = _preconditioner(matrix)
+        self._fresh_iterations = None          # measured on the next solve
 
     def _block_solve(self, motion: LegMotion, rhs):
         """A·x = b by block elimination, vectorised over legs (and setpoints).

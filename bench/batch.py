@@ -1,0 +1,101 @@
+"""Throughput and memory of the offline ``rrrp-dynamics solve`` path.
+
+    python bench/batch.py [--setpoints 100000] [--solvers gmres,direct,block]
+
+Writes a CSV of smooth random motions at 1 kHz (±15 mm, ±10 mm in z, ±5°, 0.2–3 Hz, with
+an external wrench), then for each solver runs the whole process ``rrrp-dynamics solve``
+(start-up, CSV parsing, solving, writing) and prints setpoints per second, peak memory
+(max RSS of the child), and the largest force difference to ``direct``; then the in-process
+rate of ``InverseDynamics.solve_batch`` alone (no CSV).
+"""
+import argparse
+import csv
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from rrrp_dynamics.cli import CHUNK, INPUT_COLUMNS
+from rrrp_dynamics.dynamics import InverseDynamics
+from rrrp_dynamics.rotation import matrix_to_quaternion
+from rrrp_dynamics.trajectory import SinusoidalMotion
+
+SCRIPT = Path(sys.executable).parent / 'rrrp-dynamics'
+
+
+def make_table(count, seed=2026):
+    rng = np.random.default_rng(seed)
+    rows = []
+    per_motion = 10_000
+    for start in range(0, count, per_motion):
+        motion = SinusoidalMotion.random(rng)
+        wrench = rng.uniform(-20, 20, 6) * [1, 1, 1, 0.1, 0.1, 0.1]
+        for k in range(min(per_motion, count - start)):
+            t = (start + k) * 1e-3
+            s = motion.state(k * 1e-3)
+            rows.append([t, *s.position, *matrix_to_quaternion(s.rotation), *s.twist, *s.accel,
+                         *wrench])
+    return np.array(rows)
+
+
+def write_input(path, table):
+    with open(path, 'w', newline='') as stream:
+        writer = csv.writer(stream, lineterminator='\n')
+        writer.writerow(INPUT_COLUMNS)
+        writer.writerows([[repr(float(v)) for v in row] for row in table])
+
+
+def run_cli(solver, source, target):
+    before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    start = time.perf_counter()
+    done = subprocess.run([str(SCRIPT), 'solve', '--input', str(source), '--output',
+                           str(target), '--solver', solver], capture_output=True, text=True)
+    elapsed = time.perf_counter() - start
+    if done.returncode:
+        raise SystemExit(f'{solver}: {done.stderr}')
+    peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    return elapsed, max(peak, before) / 1024.0       # ru_maxrss is in KiB on Linux
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    parser.add_argument('--setpoints', type=int, default=100_000)
+    parser.add_argument('--solvers', default='direct,gmres,block')
+    args = parser.parse_args()
+    solvers = args.solvers.split(',')
+    table = make_table(args.setpoints)
+    with tempfile.TemporaryDirectory() as tmp:
+        source = Path(tmp) / 'setpoints.csv'
+        write_input(source, table)
+        print(f'{args.setpoints} setpoints, {source.stat().st_size / 1e6:.0f} MB of CSV')
+        print(f'{"solver":<8} {"whole process":>14} {"setpoints/s":>12} {"peak RSS":>10} '
+              f'{"max |f − f_direct|":>20}')
+        outputs = {}
+        for solver in solvers:
+            target = Path(tmp) / f'{solver}.csv'
+            elapsed, peak_mb = run_cli(solver, source, target)
+            outputs[solver] = np.loadtxt(target, delimiter=',', skiprows=1)[:, 1:]
+            diff = (np.max(np.abs(outputs[solver] - outputs['direct']))
+                    if 'direct' in outputs else float('nan'))
+            print(f'{solver:<8} {elapsed:12.2f} s {args.setpoints / elapsed:12.0f} '
+                  f'{peak_mb:7.0f} MB {diff:20.1e}')
+    print(f'\nin-process solve_batch (chunks of {CHUNK}, no CSV), 20000 setpoints:')
+    sample = table[:20_000]
+    for solver in solvers:
+        dyn = InverseDynamics(solver=solver)
+        start = time.perf_counter()
+        for k in range(0, len(sample), CHUNK):
+            chunk = sample[k:k + CHUNK]
+            dyn.solve_batch(chunk[:, 1:4], chunk[:, 4:8], chunk[:, 8:14], chunk[:, 14:20],
+                            chunk[:, 20:26])
+        elapsed = time.perf_counter() - start
+        print(f'{solver:<8} {len(sample) / elapsed:12.0f} setpoints/s '
+              f'({elapsed / len(sample) * 1e6:.0f} µs per setpoint)')
+
+
+if __name__ == '__main__':
+    main()
