@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 import scipy.sparse as sp
@@ -59,12 +60,10 @@ def axial_moment_column(leg: int) -> int:
 
 @dataclass(frozen=True)
 class DynamicsResult:
-    """Everything one setpoint gives; joints are ordered 1, 2, 4, 5, 6 (JOINT_NUMBERS)."""
+    """Everything one setpoint gives; joints are ordered 1, 2, 4, 5, 6 (JOINT_NUMBERS).
+    The joint wrenches are computed from x when first asked for."""
 
     actuator_forces: np.ndarray   # (6,) f_4jz = f_4j·Z_4j (N), positive pushes the platform out
-    joint_forces: np.ndarray      # (6, 5, 3) f_ij on L_ij by L_(i−1)j at O_ij, in B (N)
-    joint_moments: np.ndarray     # (6, 5, 3) τ_ij about O_ij, in B (N·m)
-    joint_wrenches: np.ndarray    # (6, 5, 6) (force, moment) of each joint in its frame F_ij
     motion: LegMotion             # joint values, rates, link motion
     x: np.ndarray                 # the raw solution of A·x = b
     solver_iterations: int
@@ -73,6 +72,28 @@ class DynamicsResult:
     @property
     def q(self):
         return self.motion.q
+
+    @cached_property
+    def joint_forces(self) -> np.ndarray:
+        """(6, 5, 3) f_ij on L_ij by L_(i−1)j at O_ij, in B (N)."""
+        return self.x[:90].reshape(5, N_LEGS, 3).transpose(1, 0, 2)
+
+    @cached_property
+    def joint_moments(self) -> np.ndarray:
+        """(6, 5, 3) τ_ij about O_ij, in B (N·m): τx X + τy Y (+ τ_4jz Z_4j, exact)."""
+        components = self.x[90:150].reshape(5, N_LEGS, 2).transpose(1, 0, 2)
+        axes = self.motion.rotation[:, JOINT_FRAMES]
+        moments = (axes[..., :2] @ components[..., None])[..., 0]
+        if len(self.x) > 150:
+            moments[:, 2] += self.x[150:, None] * axes[:, 2, :, 2]
+        return moments
+
+    @cached_property
+    def joint_wrenches(self) -> np.ndarray:
+        """(6, 5, 6) (force, moment) of each joint in its own frame F_ij: Rᵀf, Rᵀτ."""
+        axes = self.motion.rotation[:, JOINT_FRAMES]
+        return np.concatenate([(self.joint_forces[..., None, :] @ axes)[..., 0, :],
+                               (self.joint_moments[..., None, :] @ axes)[..., 0, :]], axis=2)
 
 
 @dataclass(frozen=True)
@@ -435,20 +456,10 @@ class InverseDynamics:
 
     # ----- results ---------------------------------------------------------------------
     def result(self, motion, x, iterations, residual) -> DynamicsResult:
-        """Actuator forces, joint wrenches and figures from a solution x."""
+        """Actuator forces and figures from a solution x (joint wrenches on demand)."""
         actuator = self._actuator_forces(x, motion)
         self._check_force_limit(actuator)
-        forces = x[:90].reshape(5, N_LEGS, 3).transpose(1, 0, 2)             # (6, 5, 3)
-        components = x[90:150].reshape(5, N_LEGS, 2).transpose(1, 0, 2)      # (6, 5, 2)
-        axes = motion.rotation[:, JOINT_FRAMES]                              # (6, 5, 3, 3)
-        moments = (axes[..., :2] @ components[..., None])[..., 0]            # τx X + τy Y
-        if self.formulation == 'exact':
-            moments[:, 2] += x[150:, None] * axes[:, 2, :, 2]                # + τ_4jz Z_4j
-        local = np.concatenate([
-            (forces[..., None, :] @ axes)[..., 0, :],                        # Rᵀ f
-            (moments[..., None, :] @ axes)[..., 0, :]], axis=2)              # Rᵀ τ
-        return DynamicsResult(actuator, forces, moments, local, motion, x.copy(), iterations,
-                              residual)
+        return DynamicsResult(actuator, motion, x.copy(), iterations, residual)
 
     @staticmethod
     def _actuator_forces(x, motion):
