@@ -23,7 +23,6 @@ setup(
         ('share/' + package_name + '/config', glob('config/*.yaml')),
         ('share/' + package_name + '/launch', glob('launch/*.launch.py')),
     ],
-    package_data={package_name: ['data/*.yaml']},
     install_requires=['setuptools', 'numpy', 'scipy', 'pyyaml'],
     extras_require={
         'ros': ROS_WHEELS,
