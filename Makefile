@@ -14,13 +14,13 @@ export ROS_DOMAIN_ID ?= 42
 $(STAMP): setup.py setup.cfg package.xml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
-	$(BIN)/pip install --quiet -e '.[ros,test,plot]'
+	$(BIN)/pip install --quiet -e '.[ros,bag,plot,test]'
 	touch $(STAMP)
 
 venv: $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/rrrp-dynamics paper --condition 3
+	$(BIN)/rrrp-dynamics demo --out demo_output
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q test

@@ -26,8 +26,9 @@ setup(
     install_requires=['setuptools', 'numpy', 'scipy', 'pyyaml'],
     extras_require={
         'ros': ROS_WHEELS,
-        'test': ['pytest', 'hypothesis', 'rosbags>=0.11,<0.12'],
+        'bag': ['rosbags>=0.11,<0.12'],
         'plot': ['matplotlib'],
+        'test': ['pytest', 'hypothesis', 'rosbags>=0.11,<0.12', 'matplotlib'],
     },
     zip_safe=True,
     maintainer='rrrp_dynamics maintainers',

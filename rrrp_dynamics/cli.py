@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import bag
 from .dynamics import FORMULATIONS, SOLVERS, InverseDynamics
 from .errors import ModelError, SetpointError
 from .model import default_model, load_model
@@ -73,13 +74,15 @@ def build_parser() -> argparse.ArgumentParser:
     solve.add_argument('--gravity', type=float, nargs=3, metavar=('GX', 'GY', 'GZ'),
                        help="gravity in the base frame (default: the model's, (0, 0, -9.8))")
     solve.set_defaults(run=run_solve)
+    bag.add_commands(sub)
     return parser
 
 
 def add_model_options(parser: argparse.ArgumentParser):
     parser.add_argument('--model', type=Path, help='model YAML file (default: the paper model)')
     parser.add_argument('--solver', choices=SOLVERS, default='gmres',
-                        help='linear solver (default gmres)')
+                        help='linear solver: gmres (default, preconditioned), direct (sparse '
+                             'LU), block (block elimination, vectorised over setpoints)')
     parser.add_argument('--formulation', choices=FORMULATIONS, default='exact',
                         help='exact: 156 unknowns, exact rigid-body physics (default); '
                              "paper: the paper's 150 unknowns")
@@ -116,19 +119,32 @@ def run_paper(args) -> int:
 
 
 # ----- solve -------------------------------------------------------------------------
+#: Setpoints solved together by ``solve_batch`` (small enough to stay in cache).
+CHUNK = 256
+
+
 def run_solve(args) -> int:
     dynamics = make_dynamics(args, args.gravity)
-    rows = []
-    for line, values in read_setpoints(args.input):
-        state = values[1:]
+    rows = list(read_setpoints(args.input))
+    lines = [line for line, _ in rows]
+    table = np.array([values for _, values in rows])
+    forces = np.empty((len(table), 6))
+    for start in range(0, len(table), CHUNK):
+        chunk = table[start:start + CHUNK]
         try:
-            result = dynamics.solve(state[0:3], state[3:7], state[7:13], state[13:19],
-                                    state[19:25])
-        except SetpointError as err:
-            raise InputFileError(f'{args.input}:{line}: {err}') from None
-        rows.append((values[0], *result.actuator_forces))
-    write_forces_csv(args.output, rows)
-    print(f'{len(rows)} setpoints solved, wrote {args.output}')
+            forces[start:start + CHUNK] = dynamics.solve_batch(
+                chunk[:, 1:4], chunk[:, 4:8], chunk[:, 8:14], chunk[:, 14:20],
+                chunk[:, 20:26]).actuator_forces
+        except SetpointError:
+            # Find the failing row (and its own reason) one setpoint at a time.
+            for k, row in enumerate(chunk):
+                try:
+                    forces[start + k] = dynamics.solve(row[1:4], row[4:8], row[8:14],
+                                                       row[14:20], row[20:26]).actuator_forces
+                except SetpointError as err:
+                    raise InputFileError(f'{args.input}:{lines[start + k]}: {err}') from None
+    write_forces_csv(args.output, np.column_stack([table[:, 0], forces]))
+    print(f'{len(table)} setpoints solved, wrote {args.output}')
     return 0
 
 
@@ -182,6 +198,9 @@ def write_forces_csv(path: Path, rows):
             writer.writerow(OUTPUT_COLUMNS)
             for row in rows:
                 writer.writerow([repr(float(v)) for v in row])
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(temporary, 0o666 & ~umask)          # as open() would (mkstemp makes 0600)
         os.replace(temporary, path)
     except BaseException:
         Path(temporary).unlink(missing_ok=True)

@@ -143,3 +143,14 @@ def test_bad_model_file_exits_2_naming_the_file_and_key(tmp_path):
 def test_missing_input_file(tmp_path):
     done = run('solve', '--input', tmp_path / 'none.csv', '--output', tmp_path / 'o.csv')
     assert done.returncode == 1 and 'none.csv' in done.stderr
+
+
+def test_output_file_has_the_usual_permissions(tmp_path):
+    import os
+    rows = paper_rows()[:2]
+    out = tmp_path / 'out.csv'
+    assert run('solve', '--input', write_csv(tmp_path / 'in.csv', rows), '--output',
+               out).returncode == 0
+    umask = os.umask(0)
+    os.umask(umask)
+    assert out.stat().st_mode & 0o777 == 0o666 & ~umask

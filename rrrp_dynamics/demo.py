@@ -1,0 +1,161 @@
+"""The main job: the paper's condition-3 trajectory through the live node.
+
+    rrrp-dynamics demo [--out DIR] [--rate HZ]
+
+Starts ``inverse_dynamics_node`` (default model, ``sync_policy:=exact``) as a subprocess,
+writes the condition-3 setpoints into DIR/input_bag, replays them live in lockstep and
+records the node's outputs into DIR/output_bag, then writes DIR/forces.csv (t,f1..f6) and
+DIR/forces.png, checks the live forces against the core run offline on the same bag, prints
+a short table and the paths, and stops the node with SIGINT.  The node's log is
+DIR/node.log.  Exit 1 when anything failed (node died, missing outputs, a mismatch).
+
+DDS stays on this machine (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST); the domain is the
+environment's ROS_DOMAIN_ID.  Earlier results in DIR are replaced.
+"""
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+from . import bag, cli, plot
+from .dynamics import InverseDynamics
+
+#: The live forces must equal the offline ones to this (N); warm starts differ by ~1e-12.
+LIVE_OFFLINE_TOLERANCE = 1e-9
+#: Table rows every this many ns of trajectory time.
+TABLE_STEP_NS = 500_000_000
+NODE_STOP_TIMEOUT = 15.0
+
+
+def add_command(sub):
+    demo = sub.add_parser('demo', help="the main job: the paper's condition 3 through the live "
+                                       'node; forces CSV, output bag and plot')
+    demo.add_argument('--out', type=Path, default=Path('demo_output'),
+                      help='directory for the results (default ./demo_output)')
+    demo.add_argument('--rate', type=float, metavar='HZ',
+                      help="resample the trajectory at HZ (default: the paper's 31 samples)")
+    demo.add_argument('--discovery-timeout', type=float, default=60.0,
+                      help='seconds to wait for the node to come up (default 60)')
+    demo.set_defaults(run=bag.reporting_errors(run_demo))
+
+
+def node_command() -> list[str]:
+    """The node's console script next to this Python (or the module when not installed)."""
+    script = Path(sys.executable).parent / 'inverse_dynamics_node'
+    if script.is_file():
+        return [str(script)]
+    return [sys.executable, '-c', 'import sys; from rrrp_dynamics.node import main; '
+                                  'sys.exit(main())']
+
+
+def run_demo(args) -> int:
+    try:
+        import matplotlib  # noqa: F401  (fail before starting anything)
+    except ImportError:
+        raise plot.PlotError(plot.MATPLOTLIB_MISSING) from None
+    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    bag.check_domain_id()
+    out = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    paths = {name: out / name for name in ('input_bag', 'output_bag', 'forces.csv',
+                                           'forces.png', 'node.log')}
+    for name in ('input_bag', 'output_bag'):
+        shutil.rmtree(paths[name], ignore_errors=True)
+
+    setpoints, gravity = bag.paper_setpoints(3, args.rate)
+    bag.make_bag(paths['input_bag'], setpoints, custom_data=bag.paper_custom_data(3, gravity))
+    print(f"demo: paper condition 3, {len(setpoints)} setpoints; ROS_DOMAIN_ID="
+          f"{os.environ.get('ROS_DOMAIN_ID', '0 (unset)')}, discovery on localhost")
+
+    command = node_command() + ['--ros-args', '-p', 'sync_policy:=exact']
+    with open(paths['node.log'], 'wb') as log:
+        node = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT,
+                                stdin=subprocess.DEVNULL)
+    print(f'demo: started the node (pid {node.pid}): {" ".join(command)}')
+    try:
+        summary = bag.replay_live(paths['input_bag'], paths['output_bag'],
+                                  discovery_timeout=args.discovery_timeout,
+                                  node_alive=lambda: node.poll() is None)
+    except bag.BagError:
+        print(_log_tail(paths['node.log']), file=sys.stderr)
+        raise
+    finally:
+        exited_early = node.poll() is not None
+        node_status = stop_node(node)
+    print('demo: live replay: ' + '; '.join(summary.lines()))
+    print(f'demo: node stopped ({node_status})')
+    failures = []
+    if exited_early or node.returncode != 0:
+        failures.append(f'the node ended badly ({node_status}); see {paths["node.log"]}')
+    if summary.rejects:
+        failures.append(f'{summary.rejects} of {len(setpoints)} setpoints gave no output')
+    forces = bag.read_forces(paths['output_bag'])
+    if not forces:
+        return _failed(failures)
+
+    rows = [(bag.time_of_stamp(stamp), *forces[stamp]) for stamp in sorted(forces)]
+    cli.write_forces_csv(paths['forces.csv'], rows)
+    plot.plot_forces(paths['output_bag'], paths['forces.png'],
+                     title='Paper condition 3 through inverse_dynamics_node (live)')
+    largest = check_against_offline(paths['input_bag'], paths['output_bag'])
+    if not largest <= LIVE_OFFLINE_TOLERANCE:
+        failures.append(f'live and offline forces differ by {largest:.3g} N')
+
+    print('\nActuator forces f_4jz (N), live node, every 0.5 s:')
+    print(f"{'t (s)':>6} " + ' '.join(f'{"f" + str(j):>11}' for j in range(1, 7)))
+    for stamp in sorted(forces):
+        if (stamp - bag.STAMP_EPOCH_NS) % TABLE_STEP_NS == 0:
+            print(f'{bag.time_of_stamp(stamp):6.2f} '
+                  + ' '.join(f'{f:11.6f}' for f in forces[stamp]))
+    print(f'\nlive vs offline core: largest difference {largest:.3g} N '
+          f'(tolerance {LIVE_OFFLINE_TOLERANCE:g})')
+    for name, path in paths.items():
+        print(f'  {name:<11} {path}')
+    return _failed(failures)
+
+
+def _failed(failures) -> int:
+    """Print the failures; the exit code (1 when there are any)."""
+    for failure in failures:
+        print(f'rrrp-dynamics: demo failed: {failure}', file=sys.stderr)
+    return 1 if failures else 0
+
+
+def check_against_offline(input_bag: Path, live_bag: Path) -> float:
+    """Largest |live − offline| actuator force (N) at the same stamps (inf when the stamps
+    differ); the offline run uses the default model and the node's exact sync policy."""
+    with tempfile.TemporaryDirectory(prefix='rrrp-demo-') as scratch:
+        offline_bag = Path(scratch) / 'offline_bag'
+        bag.replay_offline(input_bag, offline_bag, InverseDynamics(), sync_policy='exact')
+        live, offline = bag.read_forces(live_bag), bag.read_forces(offline_bag)
+    if live.keys() != offline.keys():
+        return float('inf')
+    return max(float(abs(live[s] - offline[s]).max()) for s in live)
+
+
+def stop_node(node: subprocess.Popen) -> str:
+    """SIGINT, then wait (SIGTERM and SIGKILL if it hangs); describes how it ended."""
+    if node.poll() is not None:
+        return f'it had exited by itself with code {node.returncode}'
+    node.send_signal(signal.SIGINT)
+    for sent, escalate in (('SIGINT', node.terminate), ('SIGTERM', node.kill)):
+        try:
+            node.wait(timeout=NODE_STOP_TIMEOUT)
+            return f'{sent}, exit code {node.returncode}'
+        except subprocess.TimeoutExpired:
+            escalate()
+    node.wait()
+    return f'killed, exit code {node.returncode}'
+
+
+def _log_tail(path: Path, lines: int = 20) -> str:
+    try:
+        text = path.read_text(encoding='utf-8', errors='replace').splitlines()[-lines:]
+    except OSError:
+        return ''
+    return '\n'.join(['--- node.log (tail) ---', *text])

@@ -1,0 +1,377 @@
+"""Tests of the bag tools (issue 4): make-bag, offline and live replay, compare, plot.
+
+Bags are read back with the rosbags reader and the Jazzy type store, and with rclpy's own
+deserialisation (what the standard rosbag2 tools use).  The live tests run the installed
+``inverse_dynamics_node`` in a subprocess in this module's own domain (43), with DDS kept on
+this machine; waits are wait-for-condition loops with generous timeouts.
+"""
+from __future__ import annotations
+
+import csv
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from rosbags.rosbag2 import Reader
+from rosbags.typesys import Stores, get_typestore
+
+from rrrp_dynamics import bag, cli, plot
+from rrrp_dynamics.dynamics import JOINT_NUMBERS, InverseDynamics
+from rrrp_dynamics.rotation import matrix_to_quaternion, quaternion_to_matrix
+from rrrp_dynamics.trajectory import PAPER_TIMES, paper_condition
+
+DOMAIN_ID = 43
+ROS_ENV = {'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST', 'ROS_DOMAIN_ID': str(DOMAIN_ID)}
+TIMEOUT = 60.0
+JAZZY = get_typestore(Stores.ROS2_JAZZY)
+
+
+def run_cli(*argv) -> int:
+    return cli.main([str(a) for a in argv])
+
+
+def paper_rows(condition, times=PAPER_TIMES):
+    """(t, position, quaternion, twist, accel, wrench) of the paper's trajectory."""
+    return [(t, s.position, matrix_to_quaternion(s.rotation), s.twist, s.accel, w)
+            for t, s, _, w in paper_condition(condition, times)]
+
+
+def core_forces(condition, times=PAPER_TIMES):
+    """The core run directly (one instance, in order): {t: (forces, joint wrenches)}."""
+    dynamics = InverseDynamics()
+    out = {}
+    for t, state, gravity, wrench in paper_condition(condition, times):
+        result = dynamics.solve(state.position, matrix_to_quaternion(state.rotation),
+                                state.twist, state.accel, wrench, gravity)
+        out[round(t, 9)] = (result.actuator_forces, result.joint_wrenches)
+    return out
+
+
+@pytest.fixture(scope='module')
+def condition3_bag(tmp_path_factory):
+    path = tmp_path_factory.mktemp('bags') / 'condition3'
+    assert run_cli('make-bag', '--condition', 3, '--out', path) == 0
+    return path
+
+
+@pytest.fixture(scope='module')
+def offline3(condition3_bag):
+    path = condition3_bag.parent / 'offline3'
+    assert run_cli('replay', condition3_bag, '--out', path, '--offline') == 0
+    return path
+
+
+# ----- make-bag -------------------------------------------------------------------------------
+@pytest.mark.parametrize('storage', bag.STORAGES)
+def test_make_bag_reads_back_with_rosbags_and_rclpy(tmp_path, storage):
+    from rclpy.serialization import deserialize_message
+    import geometry_msgs.msg as geometry
+
+    out = tmp_path / 'in'
+    assert run_cli('make-bag', '--condition', 3, '--out', out, '--storage', storage) == 0
+    expected = [bag.Setpoint(bag.STAMP_EPOCH_NS + round(t * 1e9), *rest)
+                for t, *rest in paper_rows(3)]
+    with Reader(out) as reader:
+        assert {c.topic: c.msgtype for c in reader.connections} == bag.INPUT_TOPICS
+        assert all(c.msgcount == 31 for c in reader.connections)
+        assert {c.digest for c in reader.connections} == {
+            JAZZY.hash_rihs01(t) for t in bag.INPUT_TOPICS.values()}
+        read = [(c.topic, timestamp, bytes(raw)) for c, timestamp, raw in reader.messages()]
+    written = {(topic, sp.stamp): msg for sp in expected for topic, msg in sp.messages()}
+    assert len(read) == len(written) == 4 * 31
+    for topic, timestamp, raw in read:
+        msg = JAZZY.deserialize_cdr(raw, bag.INPUT_TOPICS[topic])
+        assert msg == written[topic, timestamp]
+        assert bag.stamp_of_header(msg.header) == timestamp and msg.header.frame_id == 'base'
+    # rclpy's type support (the standard rosbag2 tools) reads the same values
+    ros_type = {'/pose_setpoint': geometry.PoseStamped, '/twist_setpoint': geometry.TwistStamped,
+                '/accel_setpoint': geometry.AccelStamped,
+                '/external_wrench': geometry.WrenchStamped}
+    for topic, timestamp, raw in read[:8]:
+        ros = deserialize_message(raw, ros_type[topic])
+        assert ros.header.stamp.sec * 10**9 + ros.header.stamp.nanosec == timestamp
+        if topic == '/pose_setpoint':
+            ours = written[topic, timestamp].pose
+            assert (ros.pose.position.x, ros.pose.orientation.w) == (ours.position.x,
+                                                                    ours.orientation.w)
+    info = yaml.safe_load((out / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert info['version'] == bag.BAG_VERSION == 9
+    assert info['storage_identifier'] == storage
+    assert info['custom_data'][bag.CUSTOM_GRAVITY] == '0.0 0.0 -9.8'
+    suffix = 'db3' if storage == 'sqlite3' else 'mcap'
+    assert {p.name for p in out.iterdir()} == {'metadata.yaml', f'in.{suffix}'}
+    assert not list(tmp_path.glob('.in.*')), 'the staging directory was left behind'
+
+
+def test_make_bag_resamples_with_exact_integer_stamps(tmp_path):
+    out = tmp_path / 'rate'
+    assert run_cli('make-bag', '--condition', 2, '--rate', 100, '--out', out) == 0
+    stamps = [t for topic, t, _ in bag.read_bag(out, {'/pose_setpoint'})]
+    assert stamps == [bag.STAMP_EPOCH_NS + k * 10_000_000 for k in range(301)]
+    wrenches = [bag.deserialize(raw, 'geometry_msgs/msg/WrenchStamped').wrench.force.x
+                for _, _, raw in bag.read_bag(out, {'/external_wrench'})]
+    assert wrenches == [0.0] * 301                  # condition 2: no load
+
+
+def write_setpoint_csv(path, rows):
+    with open(path, 'w', newline='') as stream:
+        writer = csv.writer(stream)
+        writer.writerow(cli.INPUT_COLUMNS)
+        for t, position, quaternion, twist, accel, wrench in rows:
+            writer.writerow([repr(float(v)) for v in (t, *position, *quaternion, *twist,
+                                                      *accel, *wrench)])
+
+
+def test_make_bag_from_csv_and_its_errors(tmp_path, capsys):
+    rows = paper_rows(3)[:5]
+    write_setpoint_csv(tmp_path / 'traj.csv', rows)
+    out = tmp_path / 'csv_bag'
+    assert run_cli('make-bag', '--input', tmp_path / 'traj.csv', '--out', out,
+                   '--storage', 'mcap') == 0
+    poses = [bag.deserialize(raw, 'geometry_msgs/msg/PoseStamped')
+             for _, _, raw in bag.read_bag(out, {'/pose_setpoint'})]
+    wrenches = [bag.deserialize(raw, 'geometry_msgs/msg/WrenchStamped')
+                for _, _, raw in bag.read_bag(out, {'/external_wrench'})]
+    for (t, position, _, _, _, wrench), pose, load in zip(rows, poses, wrenches, strict=True):
+        assert bag.stamp_of_header(pose.header) == bag.stamp_of_time(t)
+        assert [pose.pose.position.x, pose.pose.position.y, pose.pose.position.z] == list(position)
+        assert load.header.frame_id == 'base' and load.wrench.torque.z == wrench[5]
+    assert bag.CUSTOM_GRAVITY not in bag.bag_custom_data(out)
+
+    write_setpoint_csv(tmp_path / 'back.csv', [rows[1], rows[0]])
+    assert run_cli('make-bag', '--input', tmp_path / 'back.csv', '--out', tmp_path / 'x') == 1
+    assert 'back.csv:3: t = 0 does not increase (previous 0.1)' in capsys.readouterr().err
+    assert not (tmp_path / 'x').exists()
+    assert run_cli('make-bag', '--condition', 3, '--out', out) == 1      # exists already
+    assert 'exists already' in capsys.readouterr().err
+
+
+# ----- offline replay -------------------------------------------------------------------------
+def test_offline_replay_equals_the_core(offline3):
+    core = core_forces(3)
+    forces = bag.read_forces(offline3)
+    assert sorted(forces) == [bag.stamp_of_time(t) for t in PAPER_TIMES]
+    outputs = bag.read_outputs(offline3)
+    assert len(outputs.joint_wrenches) == 30
+    for stamp, values in forces.items():
+        expected, wrenches = core[round(bag.time_of_stamp(stamp), 9)]
+        np.testing.assert_allclose(values, expected, rtol=0, atol=1e-9)
+        for j in range(6):
+            for k, i in enumerate(JOINT_NUMBERS):
+                np.testing.assert_allclose(
+                    outputs.joint_wrenches[bag.joint_wrench_topic(j + 1, i)][stamp],
+                    wrenches[j, k], rtol=0, atol=1e-9)
+    efforts = [bag.deserialize(raw, 'sensor_msgs/msg/JointState')
+               for _, _, raw in bag.read_bag(offline3, {'/actuator_efforts'})]
+    assert efforts[0].name == [f'leg{j}_actuator' for j in range(1, 7)]
+    assert [list(m.effort) for m in efforts] == [list(forces[s]) for s in sorted(forces)]
+
+
+def test_offline_replay_takes_the_bag_gravity_and_gravity_option(tmp_path):
+    assert run_cli('make-bag', '--condition', 1, '--out', tmp_path / 'c1') == 0
+    assert bag.bag_custom_data(tmp_path / 'c1')[bag.CUSTOM_GRAVITY] == '0.0 0.0 0.0'
+    assert run_cli('replay', tmp_path / 'c1', '--out', tmp_path / 'r1') == 0
+    core1 = core_forces(1)
+    for stamp, values in bag.read_forces(tmp_path / 'r1').items():
+        np.testing.assert_allclose(values, core1[round(bag.time_of_stamp(stamp), 9)][0],
+                                   atol=1e-9)
+    assert run_cli('replay', tmp_path / 'c1', '--out', tmp_path / 'r2',
+                   '--gravity', 0, 0, -9.8) == 0
+    core2 = core_forces(2)                          # condition 1 + gravity = condition 2
+    for stamp, values in bag.read_forces(tmp_path / 'r2').items():
+        np.testing.assert_allclose(values, core2[round(bag.time_of_stamp(stamp), 9)][0],
+                                   atol=1e-9)
+
+
+def test_offline_node_follows_the_node_rules():
+    """Sync policies, input_timeout, frames and stamp order, as inverse_dynamics_node."""
+    (t0, p, q, v, a, w), (t1, *second) = paper_rows(3)[:2]
+    first = bag.Setpoint(bag.stamp_of_time(t0), p, q, v, a, w)
+    later = bag.Setpoint(bag.stamp_of_time(t1), *second)
+    messages = dict(first.messages())
+
+    latest = bag.OfflineNode(InverseDynamics())
+    assert latest.on_message('/pose_setpoint', messages['/pose_setpoint']) == []
+    assert latest.rejects == {'missing_motion': 1}
+    for topic in ('/twist_setpoint', '/accel_setpoint'):
+        assert latest.on_message(topic, messages[topic]) == []
+    # no wrench yet: computed without load; the same stamp again is fine under latest
+    (stamp, unloaded), = latest.on_message('/pose_setpoint', messages['/pose_setpoint'])
+    platform_wrench = bag.message('geometry_msgs/msg/WrenchStamped', header=bag.header(
+        first.stamp, 'platform'), wrench=messages['/external_wrench'].wrench)
+    latest.on_message('/external_wrench', platform_wrench)
+    (_, loaded), = latest.on_message('/pose_setpoint', messages['/pose_setpoint'])
+    direct = InverseDynamics().solve(p, q, v, a, (quaternion_to_matrix(q) @ np.reshape(
+        w, (2, 3)).T).T.ravel())
+    np.testing.assert_allclose(loaded.actuator_forces, direct.actuator_forces, atol=1e-9)
+    assert not np.allclose(loaded.actuator_forces, unloaded.actuator_forces)
+    # a pose 0.2 s after the newest twist/accel (input_timeout 0.1 s) is stale
+    late = dict(bag.Setpoint(first.stamp + 200_000_000, p, q, v, a, w).messages())
+    assert latest.on_message('/pose_setpoint', late['/pose_setpoint']) == []
+    assert latest.rejects['stale_motion'] == 1
+
+    exact = bag.OfflineNode(InverseDynamics(), 'exact')
+    second_messages = dict(later.messages())
+    assert exact.on_message('/pose_setpoint', second_messages['/pose_setpoint']) == []
+    assert exact.on_message('/twist_setpoint', messages['/twist_setpoint']) == []  # other stamp
+    assert exact.on_message('/twist_setpoint', second_messages['/twist_setpoint']) == []
+    (stamp, _), = exact.on_message('/accel_setpoint', second_messages['/accel_setpoint'])
+    assert stamp == later.stamp
+    assert exact.on_message('/pose_setpoint', messages['/pose_setpoint']) == []
+    assert exact.rejects == {'stamp_regression': 1}
+
+
+# ----- compare and plot -----------------------------------------------------------------------
+def copy_with_change(source: Path, target: Path, topic: str, stamp: int, delta: float):
+    """A copy of an output bag with ``delta`` added to the first number of one message."""
+    with bag.BagWriter(target, bag.OUTPUT_TOPICS) as writer:
+        for name, timestamp, raw in bag.read_bag(source):
+            if name == topic and timestamp == stamp:
+                msg = bag.deserialize(raw, bag.OUTPUT_TOPICS[name])
+                if name == bag.FORCES_TOPIC:
+                    msg.data = msg.data + np.eye(6)[0] * delta
+                else:
+                    msg.wrench.force.x += delta
+                raw = bag.serialize(msg)
+            writer.write(name, timestamp, raw)
+
+
+def test_compare_passes_identical_and_finds_planted_differences(offline3, tmp_path, capsys):
+    assert run_cli('compare', offline3, offline3, '--tol', 0) == 0
+    assert 'SAME' in capsys.readouterr().out
+    stamp = bag.stamp_of_time(1.2)
+    copy_with_change(offline3, tmp_path / 'forces', bag.FORCES_TOPIC, stamp, 1e-6)
+    assert run_cli('compare', offline3, tmp_path / 'forces', '--tol', 1e-7) == 1
+    out = capsys.readouterr().out
+    assert 'actuator forces: 31 messages, largest |A − B| = 1e-06 N (leg 1, t = 1.2 s)' in out
+    assert 'DIFFERENT' in out
+    assert run_cli('compare', offline3, tmp_path / 'forces', '--tol', 1e-5) == 0
+    capsys.readouterr()
+
+    topic = bag.joint_wrench_topic(4, 5)
+    copy_with_change(offline3, tmp_path / 'wrench', topic, stamp, 1e-3)
+    assert run_cli('compare', offline3, tmp_path / 'wrench') == 1
+    assert 'joint forces: 930 messages, largest |A − B| = 0.001 N (leg4 joint5 x, t = 1.2 s)' \
+        in capsys.readouterr().out
+
+    with bag.BagWriter(tmp_path / 'short', bag.OUTPUT_TOPICS) as writer:   # a missing stamp
+        for name, timestamp, raw in bag.read_bag(offline3):
+            if timestamp != stamp:
+                writer.write(name, timestamp, raw)
+    assert run_cli('compare', offline3, tmp_path / 'short') == 1
+    assert '/actuator_forces: 1 stamps only in A, 0 only in B' in capsys.readouterr().out
+    assert run_cli('compare', offline3, tmp_path / 'nothing') == 2
+    assert 'no such bag' in capsys.readouterr().err
+
+
+def test_plot_of_bag_csv_and_comparison(offline3, tmp_path, monkeypatch, capsys):
+    png = b'\x89PNG\r\n\x1a\n'
+    assert run_cli('plot', offline3, '--out', tmp_path / 'bag.png') == 0
+    assert (tmp_path / 'bag.png').read_bytes().startswith(png)
+    rows = [(bag.time_of_stamp(s), *f) for s, f in sorted(bag.read_forces(offline3).items())]
+    cli.write_forces_csv(tmp_path / 'forces.csv', rows)
+    assert run_cli('plot', tmp_path / 'forces.csv', '--out', tmp_path / 'csv.png',
+                   '--compare', offline3) == 0
+    assert (tmp_path / 'csv.png').read_bytes().startswith(png)
+    monkeypatch.setitem(sys.modules, 'matplotlib.figure', None)      # matplotlib missing
+    capsys.readouterr()
+    assert run_cli('plot', offline3, '--out', tmp_path / 'none.png') == 1
+    assert plot.MATPLOTLIB_MISSING in capsys.readouterr().err
+    assert not (tmp_path / 'none.png').exists()
+
+
+# ----- live replay ----------------------------------------------------------------------------
+@pytest.fixture(scope='module')
+def ros_environment():
+    """This module's domain, DDS on localhost, for the duration (then restored)."""
+    saved = {key: os.environ.get(key) for key in ROS_ENV}
+    os.environ.update(ROS_ENV)
+    yield
+    for key, value in saved.items():
+        if value is None:
+            os.environ.pop(key, None)
+        else:
+            os.environ[key] = value
+
+
+@pytest.fixture
+def live_node(ros_environment, tmp_path_factory):
+    """A fresh inverse_dynamics_node (sync_policy exact) in a subprocess (a node refuses
+    stamps older than the last it computed); stopped with SIGINT."""
+    script = Path(sys.executable).parent / 'inverse_dynamics_node'
+    if not script.exists():
+        pytest.skip(f'inverse_dynamics_node is not installed next to {sys.executable}')
+    log = tmp_path_factory.mktemp('node') / 'node.log'
+    with open(log, 'wb') as stream:
+        process = subprocess.Popen([str(script), '--ros-args', '-p', 'sync_policy:=exact'],
+                                   stdout=stream, stderr=subprocess.STDOUT,
+                                   env={**os.environ, **ROS_ENV})
+    yield process
+    process.send_signal(signal.SIGINT)
+    try:
+        assert process.wait(timeout=TIMEOUT) == 0, log.read_text()
+    finally:
+        if process.poll() is None:
+            process.kill()
+
+
+def test_live_replay_without_a_node_fails_clearly(ros_environment, tmp_path, condition3_bag):
+    with pytest.raises(bag.BagError, match='no inverse-dynamics node found within 1 s'):
+        bag.replay_live(condition3_bag, tmp_path / 'out', namespace='/nobody_here',
+                        discovery_timeout=1.0)
+    assert not (tmp_path / 'out').exists()
+
+
+def test_live_replay_equals_offline(live_node, condition3_bag, offline3, tmp_path, capsys):
+    out = tmp_path / 'live'
+    assert run_cli('replay', condition3_bag, '--out', out, '--live') == 0
+    printed = capsys.readouterr().out
+    assert 'replay (live): 31 inputs, 31 outputs, 0 rejects; latency p50' in printed
+    assert live_node.poll() is None
+    # one output per input on every output topic, at the input stamps
+    with Reader(out) as reader:
+        counts = {c.topic: c.msgcount for c in reader.connections}
+    assert counts == {topic: 31 for topic in bag.OUTPUT_TOPICS}
+    assert run_cli('compare', offline3, out, '--tol', 1e-9) == 0, capsys.readouterr().out
+    live, offline = bag.read_outputs(out), bag.read_outputs(offline3)
+    assert live.forces.keys() == offline.forces.keys()
+    for stamp in offline.forces:
+        np.testing.assert_allclose(live.forces[stamp], offline.forces[stamp], rtol=0,
+                                   atol=1e-9)
+    # the other messages as the node publishes them: names, frames, joint values
+    for topic in ('/actuator_efforts', '/joint_states', bag.joint_wrench_topic(6, 6)):
+        pairs = zip(bag.read_bag(offline3, {topic}), bag.read_bag(out, {topic}), strict=True)
+        for (_, t_a, raw_a), (_, t_b, raw_b) in pairs:
+            a, b = (bag.deserialize(raw, bag.OUTPUT_TOPICS[topic]) for raw in (raw_a, raw_b))
+            assert t_a == t_b and a.header == b.header
+            if topic.startswith('/joint_wrenches'):
+                assert a.wrench.force.x == pytest.approx(b.wrench.force.x, abs=1e-9)
+            else:
+                assert a.name == b.name
+                np.testing.assert_allclose(a.position, b.position, atol=1e-12)
+                np.testing.assert_allclose(a.velocity, b.velocity, atol=1e-12)
+                assert len(a.effort) == len(b.effort)
+
+
+def test_live_replay_following_the_recorded_timing(live_node, tmp_path, capsys):
+    """--rate-scale: the bag's timing, here twice as fast (condition 1: no load, so the
+    order of the wrench and the pose does not matter); the node's gravity is not the
+    condition's, which the replay points out."""
+    assert run_cli('make-bag', '--condition', 1, '--out', tmp_path / 'c1') == 0
+    assert run_cli('replay', tmp_path / 'c1', '--out', tmp_path / 'live', '--live',
+                   '--gravity', 0, 0, 0) == 1
+    assert '--gravity: --offline only' in capsys.readouterr().err
+    summary = bag.replay_live(tmp_path / 'c1', tmp_path / 'live', rate_scale=2.0,
+                              storage='mcap', timeout=TIMEOUT)
+    assert 'the bag was made for gravity [0.0, 0.0, 0.0], the node uses [0.0, 0.0, -9.8]' \
+        in capsys.readouterr().err
+    assert (summary.inputs, summary.outputs, summary.rejects) == (31, 31, 0)
+    assert len(summary.latencies) == 31 and min(summary.latencies) > 0
+    assert run_cli('replay', tmp_path / 'c1', '--out', tmp_path / 'off',
+                   '--gravity', 0, 0, -9.8) == 0
+    assert run_cli('compare', tmp_path / 'off', tmp_path / 'live', '--tol', 1e-9) == 0
