@@ -36,11 +36,10 @@ from pathlib import Path
 import numpy as np
 
 # cli imports this module (for add_commands); its names are looked up at call time.
-from . import cli
+from . import cli, setpoints
 from .dynamics import JOINT_NUMBERS
-from .errors import SetpointError
 from .model import N_LEGS, default_model, load_model
-from .rotation import matrix_to_quaternion, quaternion_to_matrix
+from .rotation import matrix_to_quaternion
 from .trajectory import PAPER_TIMES, paper_condition
 
 #: rosbag2 metadata version of ROS 2 Jazzy.
@@ -391,142 +390,18 @@ def make_bag(path: Path, setpoints, storage: str = 'sqlite3', custom_data=None) 
     return sum(writer.counts.values())
 
 
-# ----- the node's semantics, without ROS ----------------------------------------------------
-SYNC_POLICIES = ('latest', 'exact')
-#: The node's defaults (inverse_dynamics_node parameters input_timeout, base_frame, ...).
+# ----- the node's semantics, without ROS (rrrp_dynamics.setpoints) ----------------------------
+#: The node's default input_timeout (s).
 DEFAULT_INPUT_TIMEOUT = 0.1
-#: sync_policy exact: at most this many stamps are buffered per input (as the node).
-EXACT_BUFFER_LIMIT = 64
-ACTUATOR_NAMES = tuple(f'leg{j}_actuator' for j in range(1, N_LEGS + 1))
-JOINT_STATE_NAMES = tuple(f'leg{j}_joint{i}' for j in range(1, N_LEGS + 1) for i in range(1, 7))
+_FEED = {POSE_TOPIC: ('pose', setpoints.pose_input), TWIST_TOPIC: ('twist', setpoints.twist_input),
+         ACCEL_TOPIC: ('accel', setpoints.accel_input),
+         WRENCH_TOPIC: ('wrench', setpoints.wrench_input)}
 
 
-class OfflineNode:
-    """What inverse_dynamics_node does with its input messages, without ROS, so that an
-    offline replay gives the live node's outputs: the same sync policies (``latest``: each
-    pose with the newest twist/accel/wrench; ``exact``: pose, twist and accel of one stamp),
-    input_timeout, frames and stamp checks (missing_motion ``reject``), and one
-    InverseDynamics for the whole stream.  Rejects are counted by reason in ``rejects``.
-    """
-
-    def __init__(self, dynamics, sync_policy: str = 'latest',
-                 input_timeout: float = DEFAULT_INPUT_TIMEOUT, base_frame: str = BASE_FRAME,
-                 platform_frame: str = PLATFORM_FRAME):
-        if sync_policy not in SYNC_POLICIES:
-            raise BagError(f'sync policy must be one of {SYNC_POLICIES}, got {sync_policy!r}')
-        self.dynamics, self.exact = dynamics, sync_policy == 'exact'
-        self.timeout = round(input_timeout * 1e9)
-        self.base_frame, self.platform_frame = base_frame, platform_frame
-        self.rejects = Counter()
-        self._last_stamp = None                      # the last computed stamp
-        self._newest = {}                            # 'twist'/'accel'/'wrench' -> message
-        self._pending = {'pose': {}, 'twist': {}, 'accel': {}}   # exact: stamp -> data
-        self._exact_newest = None
-
-    def on_message(self, topic: str, msg) -> list:
-        """Feed one input message; the setpoints it completes as [(stamp, result)]."""
-        kind = {POSE_TOPIC: 'pose', TWIST_TOPIC: 'twist', ACCEL_TOPIC: 'accel',
-                WRENCH_TOPIC: 'wrench'}[topic]
-        stamp = stamp_of_header(msg.header)
-        if kind == 'pose':
-            return self._on_pose(msg, stamp)
-        self._newest[kind] = msg
-        if kind == 'wrench' or not self.exact:
-            return []
-        if self._last_stamp is not None and stamp <= self._last_stamp:
-            return []                                # its setpoint is computed or past
-        self._buffer(kind, stamp, msg)
-        return self._exact_progress(stamp)
-
-    def _on_pose(self, msg, stamp):
-        try:
-            if msg.header.frame_id != self.base_frame:
-                raise SetpointError('pose frame', 'wrong_frame')
-            p, o = msg.pose.position, msg.pose.orientation
-            position = np.array([p.x, p.y, p.z])
-            if not np.all(np.isfinite(position)):
-                raise SetpointError('pose', 'non_finite')
-            rotation = quaternion_to_matrix([o.x, o.y, o.z, o.w])
-            last = self._last_stamp
-            if last is not None and stamp < last:
-                raise SetpointError('stamp', 'stamp_regression')
-            if self.exact and last is not None and (stamp == last
-                                                    or stamp in self._pending['pose']):
-                raise SetpointError('stamp', 'duplicate_stamp')
-        except SetpointError as err:
-            self.rejects[err.reason] += 1
-            return []
-        if not self.exact:
-            return self._compute(stamp, position, rotation, self._newest.get('twist'),
-                                 self._newest.get('accel'))
-        self._buffer('pose', stamp, (position, rotation))
-        return self._exact_progress(stamp)
-
-    def _buffer(self, kind, stamp, data):
-        buffer = self._pending[kind]
-        buffer[stamp] = data
-        if len(buffer) > EXACT_BUFFER_LIMIT:
-            del buffer[next(iter(buffer))]
-            if kind == 'pose':
-                self.rejects['missing_motion'] += 1
-
-    def _exact_progress(self, stamp):
-        self._exact_newest = max(stamp, self._exact_newest or stamp)
-        done = []
-        if all(stamp in buffer for buffer in self._pending.values()):
-            position, rotation = self._pending['pose'].pop(stamp)
-            twist, accel = self._pending['twist'].pop(stamp), self._pending['accel'].pop(stamp)
-            self._evict(stamp)
-            done = self._compute(stamp, position, rotation, twist, accel)
-        self._evict(self._exact_newest - self.timeout)
-        return done
-
-    def _evict(self, before):
-        """Drop the oldest pending data while older than ``before`` (in arrival order, as
-        the node); a dropped pose is a reject."""
-        for kind, buffer in self._pending.items():
-            while buffer and next(iter(buffer)) < before:
-                del buffer[next(iter(buffer))]
-                if kind == 'pose':
-                    self.rejects['missing_motion'] += 1
-
-    def _compute(self, stamp, position, rotation, twist_msg, accel_msg):
-        try:
-            twist = self._motion(twist_msg, stamp, 'twist')
-            accel = self._motion(accel_msg, stamp, 'accel')
-            wrench = self._wrench(stamp, rotation)
-            result = self.dynamics.solve(position, rotation, twist, accel, wrench)
-        except SetpointError as err:
-            self.rejects[err.reason] += 1
-            return []
-        self._last_stamp = stamp
-        return [(stamp, result)]
-
-    def _motion(self, msg, stamp, name):
-        if msg is None:
-            raise SetpointError(f'no {name}', 'missing_motion')
-        if abs(stamp - stamp_of_header(msg.header)) > self.timeout:
-            raise SetpointError(f'stale {name}', 'stale_motion')
-        if msg.header.frame_id != self.base_frame:
-            raise SetpointError(f'{name} frame', 'wrong_frame')
-        body = msg.twist if name == 'twist' else msg.accel
-        return np.array([body.linear.x, body.linear.y, body.linear.z, body.angular.x,
-                         body.angular.y, body.angular.z])
-
-    def _wrench(self, stamp, rotation):
-        msg = self._newest.get('wrench')
-        if msg is None:
-            return None
-        if abs(stamp - stamp_of_header(msg.header)) > self.timeout:
-            del self._newest['wrench']               # dropped: no load from now on
-            return None
-        f, m = msg.wrench.force, msg.wrench.torque
-        wrench = np.array([f.x, f.y, f.z, m.x, m.y, m.z])
-        if msg.header.frame_id == self.platform_frame:       # into the base frame
-            wrench = (rotation @ wrench.reshape(2, 3).T).T.ravel()
-        elif msg.header.frame_id != self.base_frame:
-            raise SetpointError('wrench frame', 'wrench_frame')
-        return wrench
+def feed(stream: setpoints.SetpointStream, topic: str, msg) -> list:
+    """Give one input message (rosbags or rclpy) to a SetpointStream: its outcomes."""
+    method, convert = _FEED[topic]
+    return getattr(stream, method)(convert(msg))
 
 
 def output_messages(stamp: int, result, joint_states: bool = True,
@@ -540,12 +415,12 @@ def output_messages(stamp: int, result, joint_states: bool = True,
                 'std_msgs/msg/MultiArrayDimension', label='leg', size=N_LEGS, stride=N_LEGS)],
             data_offset=0), data=np.array(forces, dtype=np.float64))),
         (EFFORTS_TOPIC, message(OUTPUT_TOPICS[EFFORTS_TOPIC], header=header(stamp, ''),
-                                name=list(ACTUATOR_NAMES), position=q[:, 3].copy(),
+                                name=list(setpoints.ACTUATOR_NAMES), position=q[:, 3].copy(),
                                 velocity=qd[:, 3].copy(), effort=np.array(forces)))]
     if joint_states:
         messages.append((JOINT_STATES_TOPIC, message(
             OUTPUT_TOPICS[JOINT_STATES_TOPIC], header=header(stamp, ''),
-            name=list(JOINT_STATE_NAMES), position=q.ravel().copy(),
+            name=list(setpoints.JOINT_STATE_NAMES), position=q.ravel().copy(),
             velocity=qd.ravel().copy(), effort=np.empty(0))))
     if joint_wrenches:
         rows = result.joint_wrenches.reshape(-1, 6)
@@ -593,21 +468,22 @@ class ReplaySummary:
 def replay_offline(in_bag: Path, out_bag: Path, dynamics, sync_policy: str = 'latest',
                    storage: str = 'sqlite3',
                    input_timeout: float = DEFAULT_INPUT_TIMEOUT) -> ReplaySummary:
-    """Run the core on the inputs of ``in_bag`` as the node does (OfflineNode) and write
-    the node's output topics to ``out_bag``."""
-    node = OfflineNode(dynamics, sync_policy, input_timeout)
+    """Run the core on the inputs of ``in_bag`` as the node does (the same SetpointStream)
+    and write the node's output topics to ``out_bag``."""
+    stream = setpoints.SetpointStream(dynamics, sync_policy, input_timeout=input_timeout,
+                                      base_frame=BASE_FRAME, platform_frame=PLATFORM_FRAME)
     summary = ReplaySummary()
     with BagWriter(out_bag, OUTPUT_TOPICS, storage) as writer:
         for _, group in input_groups(in_bag):
             for topic, raw in group:
                 summary.inputs += topic == POSE_TOPIC
-                for stamp, result in node.on_message(topic, deserialize(raw,
-                                                                        INPUT_TOPICS[topic])):
-                    summary.outputs += 1
-                    for out_topic, msg in output_messages(stamp, result):
-                        writer.write_message(out_topic, stamp, msg)
+                for outcome in feed(stream, topic, deserialize(raw, INPUT_TOPICS[topic])):
+                    if isinstance(outcome, setpoints.Computed):
+                        summary.outputs += 1
+                        for out_topic, msg in output_messages(outcome.stamp, outcome.result):
+                            writer.write_message(out_topic, outcome.stamp, msg)
         summary.messages_written = sum(writer.counts.values())
-    summary.reject_reasons = node.rejects
+    summary.reject_reasons = Counter(stream.counters.rejected)
     return summary
 
 
@@ -1091,7 +967,7 @@ def add_commands(sub):
                         help='--live: seconds to wait for the outputs of a setpoint (default 5)')
     replay.add_argument('--namespace', default='',
                         help="--live: the node's namespace (default: the root)")
-    replay.add_argument('--sync-policy', choices=SYNC_POLICIES,
+    replay.add_argument('--sync-policy', choices=setpoints.SYNC_POLICIES,
                         help="--offline: the node's sync_policy to reproduce (default latest)")
     replay.add_argument('--input-timeout', type=float, metavar='S',
                         help="--offline: the node's input_timeout to reproduce (default "

@@ -20,7 +20,7 @@ import yaml
 from rosbags.rosbag2 import Reader
 from rosbags.typesys import Stores, get_typestore
 
-from rrrp_dynamics import bag, cli, plot
+from rrrp_dynamics import bag, cli, plot, setpoints
 from rrrp_dynamics.dynamics import JOINT_NUMBERS, InverseDynamics
 from rrrp_dynamics.rotation import matrix_to_quaternion, quaternion_to_matrix
 from rrrp_dynamics.trajectory import PAPER_TIMES, paper_condition
@@ -188,42 +188,47 @@ def test_offline_replay_takes_the_bag_gravity_and_gravity_option(tmp_path):
                                    atol=1e-9)
 
 
-def test_offline_node_follows_the_node_rules():
-    """Sync policies, input_timeout, frames and stamp order, as inverse_dynamics_node."""
+def test_offline_replay_follows_the_node_rules():
+    """Sync policies, input_timeout, frames and stamp order, as inverse_dynamics_node (the
+    offline replay and the node share rrrp_dynamics.setpoints.SetpointStream)."""
     (t0, p, q, v, a, w), (t1, *second) = paper_rows(3)[:2]
     first = bag.Setpoint(bag.stamp_of_time(t0), p, q, v, a, w)
     later = bag.Setpoint(bag.stamp_of_time(t1), *second)
     messages = dict(first.messages())
 
-    latest = bag.OfflineNode(InverseDynamics())
-    assert latest.on_message('/pose_setpoint', messages['/pose_setpoint']) == []
-    assert latest.rejects == {'missing_motion': 1}
+    def computed(outcomes):
+        return [o for o in outcomes if isinstance(o, setpoints.Computed)]
+
+    latest = setpoints.SetpointStream(InverseDynamics())
+    assert computed(bag.feed(latest, '/pose_setpoint', messages['/pose_setpoint'])) == []
+    assert latest.counters.rejected == {'missing_motion': 1}
     for topic in ('/twist_setpoint', '/accel_setpoint'):
-        assert latest.on_message(topic, messages[topic]) == []
+        assert bag.feed(latest, topic, messages[topic]) == []
     # no wrench yet: computed without load; the same stamp again is fine under latest
-    (stamp, unloaded), = latest.on_message('/pose_setpoint', messages['/pose_setpoint'])
+    unloaded, = computed(bag.feed(latest, '/pose_setpoint', messages['/pose_setpoint']))
     platform_wrench = bag.message('geometry_msgs/msg/WrenchStamped', header=bag.header(
         first.stamp, 'platform'), wrench=messages['/external_wrench'].wrench)
-    latest.on_message('/external_wrench', platform_wrench)
-    (_, loaded), = latest.on_message('/pose_setpoint', messages['/pose_setpoint'])
+    bag.feed(latest, '/external_wrench', platform_wrench)
+    loaded, = computed(bag.feed(latest, '/pose_setpoint', messages['/pose_setpoint']))
     direct = InverseDynamics().solve(p, q, v, a, (quaternion_to_matrix(q) @ np.reshape(
         w, (2, 3)).T).T.ravel())
-    np.testing.assert_allclose(loaded.actuator_forces, direct.actuator_forces, atol=1e-9)
-    assert not np.allclose(loaded.actuator_forces, unloaded.actuator_forces)
+    np.testing.assert_allclose(loaded.result.actuator_forces, direct.actuator_forces,
+                               atol=1e-9)
+    assert not np.allclose(loaded.result.actuator_forces, unloaded.result.actuator_forces)
     # a pose 0.2 s after the newest twist/accel (input_timeout 0.1 s) is stale
     late = dict(bag.Setpoint(first.stamp + 200_000_000, p, q, v, a, w).messages())
-    assert latest.on_message('/pose_setpoint', late['/pose_setpoint']) == []
-    assert latest.rejects['stale_motion'] == 1
+    rejected, = bag.feed(latest, '/pose_setpoint', late['/pose_setpoint'])
+    assert rejected.reason == 'stale_motion' and latest.counters.rejected['stale_motion'] == 1
 
-    exact = bag.OfflineNode(InverseDynamics(), 'exact')
+    exact = setpoints.SetpointStream(InverseDynamics(), 'exact')
     second_messages = dict(later.messages())
-    assert exact.on_message('/pose_setpoint', second_messages['/pose_setpoint']) == []
-    assert exact.on_message('/twist_setpoint', messages['/twist_setpoint']) == []  # other stamp
-    assert exact.on_message('/twist_setpoint', second_messages['/twist_setpoint']) == []
-    (stamp, _), = exact.on_message('/accel_setpoint', second_messages['/accel_setpoint'])
-    assert stamp == later.stamp
-    assert exact.on_message('/pose_setpoint', messages['/pose_setpoint']) == []
-    assert exact.rejects == {'stamp_regression': 1}
+    assert bag.feed(exact, '/pose_setpoint', second_messages['/pose_setpoint']) == []
+    assert bag.feed(exact, '/twist_setpoint', messages['/twist_setpoint']) == []  # other stamp
+    assert bag.feed(exact, '/twist_setpoint', second_messages['/twist_setpoint']) == []
+    done, = bag.feed(exact, '/accel_setpoint', second_messages['/accel_setpoint'])
+    assert isinstance(done, setpoints.Computed) and done.stamp == later.stamp
+    rejected, = bag.feed(exact, '/pose_setpoint', messages['/pose_setpoint'])
+    assert exact.counters.rejected == {'stamp_regression': 1}
 
 
 # ----- compare and plot -----------------------------------------------------------------------
