@@ -337,6 +337,9 @@ class InverseDynamics:
         b_norm = float(np.linalg.norm(rhs))
         if b_norm == 0.0:
             return np.zeros(self.size), 0, 0.0
+        if not math.isfinite(b_norm):
+            raise SolverError('the dynamics overflows: an input is too large to be plausible '
+                              '(the right-hand side is not finite)')
         if self.solver == 'direct':
             x = _factorize(matrix).solve(rhs)
             iterations = 1
@@ -369,10 +372,12 @@ class InverseDynamics:
             self._refresh_preconditioner(matrix)
         iterations = 0
         x = self._warm_start()
+        if not np.linalg.norm(matrix @ x - rhs) < b_norm:     # worse than starting from 0
+            x = np.zeros(self.size)
         for attempt in range(2):
             counter = _Counter()
             x, _ = spla.gmres(matrix, rhs, x0=x, rtol=self.rtol * 1e-2, atol=0.0,
-                              M=self._preconditioner, maxiter=_GMRES_MAX_ITERATIONS,
+                              M=self._preconditioner, maxiter=1,
                               restart=_GMRES_MAX_ITERATIONS, callback=counter,
                               callback_type='pr_norm')
             iterations += counter.count
@@ -509,7 +514,7 @@ def _euler_term(rotation, principal, omega, omega_dot):
 
 def _vector(value, size, name, batch=None):
     """A float array of shape (size,), or (N, size) with batch=N (batch=True: any N)."""
-    arr = np.asarray(value, dtype=float)
+    arr = _floats(value, name)
     if batch is None:
         expected_ok = arr.shape == (size,)
         expected = f'{size} components'
@@ -522,6 +527,13 @@ def _vector(value, size, name, batch=None):
     return arr
 
 
+def _floats(value, name):
+    try:
+        return np.asarray(value, dtype=float)
+    except (TypeError, ValueError) as err:
+        raise InputError(f'{name} must be real numbers ({err})') from None
+
+
 def _refuse_non_finite(**fields):
     for name, arr in fields.items():
         if not np.all(np.isfinite(arr)):
@@ -532,7 +544,7 @@ def _refuse_non_finite(**fields):
 def _rotation(orientation, batch=None):
     """Proper rotation matrices from unit quaternions (x, y, z, w) or rotation matrices;
     one (batch None) or N of them."""
-    arr = np.asarray(orientation, dtype=float)
+    arr = _floats(orientation, 'orientation')
     lead = () if batch is None else (batch,)
     if arr.shape == lead + (4,):
         return quaternion_to_matrix(arr)

@@ -161,6 +161,25 @@ _SCHEMA = {
 _LINK_KEYS = ('mass', 'com', 'inertia')
 
 
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """yaml.SafeLoader that refuses a key given twice in one mapping (PyYAML keeps the
+    last one silently: a copy-paste slip would pass unnoticed)."""
+
+
+def _unique_mapping(loader, node, deep=False):
+    seen = set()
+    for key_node, _ in node.value:
+        key = loader.construct_object(key_node, deep=True)
+        if key in seen:
+            raise yaml.constructor.ConstructorError(
+                None, None, f'duplicate key {key!r}', key_node.start_mark)
+        seen.add(key)
+    return loader.construct_mapping(node, deep)
+
+
+_UniqueKeyLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _unique_mapping)
+
+
 def load_model(path) -> Model:
     """Read and validate a model YAML file (yaml.safe_load only)."""
     source = str(path)
@@ -171,7 +190,7 @@ def load_model(path) -> Model:
     except (OSError, UnicodeDecodeError) as err:
         raise ModelError(source, '', f'cannot read the file ({err})') from None
     try:
-        data = yaml.safe_load(text)
+        data = yaml.load(text, Loader=_UniqueKeyLoader)
     except yaml.YAMLError as err:
         raise ModelError(source, '', f'not valid YAML ({err})'.replace('\n', ' ')) from None
     return model_from_dict(data, source)
