@@ -1,7 +1,7 @@
 """The ROS 2 node: topic-driven inverse-dynamics feedforward (issue 3).
 
-A thin layer: setpoint messages → numpy → ``InverseDynamics.solve`` → messages.  It holds
-no physics.  Every ``pose_setpoint`` is one setpoint: it is either computed (and its outputs
+A thin layer: setpoint messages → ``setpoints.SetpointStream`` (the input semantics, shared
+with offline bag replay) → ``InverseDynamics.solve`` → messages.  It holds no physics.  Every ``pose_setpoint`` is one setpoint: it is either computed (and its outputs
 published, stamped with the pose's ``header.stamp``) or rejected and counted under exactly one
 reason; nothing non-finite is ever published and no message can crash the node.
 
@@ -31,10 +31,10 @@ import math
 import re
 import sys
 import time
-from collections import OrderedDict
 
 import numpy as np
 import rclpy
+from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import AccelStamped, PoseStamped, TwistStamped, WrenchStamped
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
@@ -47,56 +47,28 @@ from rclpy.utilities import remove_ros_args
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension, MultiArrayLayout
 
-from .dynamics import FORMULATIONS, JOINT_NUMBERS, SOLVERS, InverseDynamics
-from .errors import ModelError, SetpointError
+from .dynamics import FORMULATIONS, SOLVERS, InverseDynamics
+from .errors import ModelError
 from .kinematics import SINGULARITY_CONDITION
 from .model import N_LEGS, default_model, load_model
-from .rotation import QUATERNION_NORM_TOLERANCE, quaternion_to_matrix
+from .setpoints import (ACTUATOR_NAMES, JOINT_STATE_NAMES, MISSING_MOTION_POLICIES, NS,
+                        STREAM_REASONS, SYNC_POLICIES, WRENCH_JOINTS, Computed, SetpointStream,
+                        accel_input, pose_input, twist_input, wrench_input)
 
 NODE_NAME = 'inverse_dynamics_node'
-SYNC_POLICIES = ('latest', 'exact')
-MISSING_MOTION_POLICIES = ('reject', 'zero')
-
-#: Reasons the node itself rejects a setpoint for (one counter each).
-NODE_REASONS = ('wrong_frame', 'non_finite', 'bad_quaternion', 'stamp_regression',
-                'duplicate_stamp', 'missing_motion', 'stale_motion', 'wrench_frame',
-                'non_finite_result', 'internal_error')
+#: Reasons the node itself rejects a setpoint for, beyond the stream's (setpoints.py).
+NODE_REASONS = ('non_finite_result', 'internal_error')
 #: Reasons the core (SetpointError.reason) rejects a setpoint for.
 CORE_REASONS = ('bad_input', 'ik_not_converged', 'stroke_limit', 'leg_singularity',
                 'platform_singularity', 'solver_not_converged', 'force_limit')
 #: Every reason, each shown in /diagnostics as ``rejected.<reason>`` (even when 0).
-REJECT_REASONS = NODE_REASONS + CORE_REASONS
+REJECT_REASONS = STREAM_REASONS + CORE_REASONS + NODE_REASONS
 
-#: sync_policy exact: at most this many stamps are buffered per input topic.
-EXACT_BUFFER_LIMIT = 64
-
-ACTUATOR_NAMES = tuple(f'leg{j}_actuator' for j in range(1, N_LEGS + 1))
-JOINT_STATE_NAMES = tuple(f'leg{j}_joint{i}' for j in range(1, N_LEGS + 1) for i in range(1, 7))
-#: (leg, joint) of the 30 joint-wrench topics, in the order of DynamicsResult.joint_wrenches.
-WRENCH_JOINTS = tuple((j, i) for j in range(1, N_LEGS + 1) for i in JOINT_NUMBERS)
-
-_NS = 1_000_000_000
+_NS = NS
 
 
 class StartupError(Exception):
     """A parameter or model file that cannot be used: one line naming it."""
-
-
-def _stamp_ns(stamp) -> int:
-    return stamp.sec * _NS + stamp.nanosec
-
-
-def _insert_sorted(buffer: OrderedDict, stamp: int, value):
-    """buffer[stamp] = value, keeping the buffer ordered by stamp (oldest first)."""
-    new = stamp not in buffer
-    buffer[stamp] = value
-    if new and len(buffer) > 1:
-        keys = iter(reversed(buffer))
-        next(keys)
-        if stamp < next(keys):                  # arrived out of order: rare, re-sort
-            items = sorted(buffer.items())
-            buffer.clear()
-            buffer.update(items)
 
 
 # ----- parameters ----------------------------------------------------------------------
@@ -207,14 +179,11 @@ class _Stats:
         self.computed = 0
         self.rejected = 0
         self.by_reason = dict.fromkeys(REJECT_REASONS, 0)
-        self.received = {'pose': 0, 'twist': 0, 'accel': 0, 'wrench': 0}
         self.last_error = ''
         self.last_rejected = False       # the most recent decision was a rejection
         self.period_rejected = 0         # rejections since the last diagnostics report
         self.period_wrench_dropped = 0
-        self.wrench_dropped = 0
-        self.motion_zeroed = 0
-        self.ignored_inputs = 0
+        self.wrench_dropped = 0          # as far as logged (the stream counts them)
         self.solver_iterations = None
         self.residual = None
         self.ik_iterations = None
@@ -260,21 +229,13 @@ class InverseDynamicsNode(Node):
             raise StartupError(f'bad solver options: {err}') from None
         self._model_source = model.source
 
-        # Run-time changeable settings (applied by _apply_parameters).
-        self._timeout_ns = int(round(params['input_timeout'] * _NS))
-        self._exact = params['sync_policy'] == 'exact'
-        self._zero_motion = params['missing_motion'] == 'zero'
+        # The input semantics (sync policies, stamps, validation): setpoints.SetpointStream.
+        self._stream = SetpointStream(self._dyn, params['sync_policy'], params['missing_motion'],
+                                      params['input_timeout'], self._base_frame,
+                                      self._platform_frame)
         self._condition_warn = params['condition_warn']
         self._publish_states = params['publish_joint_states']
-
         self._stats = _Stats()
-        self._last_stamp = None          # stamp (ns) of the last computed setpoint
-        self._twist = self._accel = self._wrench = None   # newest messages (latest policy)
-        self._twist_ns = self._accel_ns = self._wrench_ns = None
-        self._pending_poses = OrderedDict()   # exact: stamp -> (msg, position, rotation)
-        self._pending_twists = OrderedDict()  # exact: stamp -> msg
-        self._pending_accels = OrderedDict()
-        self._exact_newest = None
 
         depth = params['qos_depth']
         # Reliable keep-last: a bounded queue (no unbounded memory when the node falls
@@ -308,7 +269,7 @@ class InverseDynamicsNode(Node):
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
         self._warn_unknown_overrides()
-        if self._exact and self._zero_motion:
+        if self._stream.exact and self._stream.missing_motion == 'zero':
             self.get_logger().warning("missing_motion 'zero' has no effect with sync_policy "
                                       "'exact' (which waits for pose, twist and accel)")
         self.get_logger().info(
@@ -354,15 +315,12 @@ class InverseDynamicsNode(Node):
     def _apply_parameters(self, parameters):
         for param in parameters:
             name, value = param.name, param.value
-            if name == 'input_timeout':
-                self._timeout_ns = int(round(value * _NS))
-            elif name == 'sync_policy':
-                exact = value == 'exact'
-                if exact != self._exact:
-                    self._flush_exact('sync_policy changed before its twist/accel arrived')
-                    self._exact = exact
-            elif name == 'missing_motion':
-                self._zero_motion = value == 'zero'
+            stream = self._stream
+            if name in ('input_timeout', 'sync_policy', 'missing_motion'):
+                settings = {'sync_policy': stream.sync_policy,
+                            'missing_motion': stream.missing_motion,
+                            'input_timeout': stream.timeout / _NS, name: value}
+                self._handle(stream.configure(**settings), time.perf_counter_ns())
             elif name == 'solver_rtol':
                 self._dyn.rtol = float(value)
             elif name == 'condition_warn':
@@ -383,7 +341,8 @@ class InverseDynamicsNode(Node):
                 continue
             self.get_logger().info(f'parameter {name} set to {value!r}')
         names = {param.name for param in parameters}
-        if names & {'sync_policy', 'missing_motion'} and self._exact and self._zero_motion:
+        if (names & {'sync_policy', 'missing_motion'} and self._stream.exact
+                and self._stream.missing_motion == 'zero'):
             self.get_logger().warning("missing_motion 'zero' has no effect with sync_policy "
                                       "'exact'")
 
@@ -402,216 +361,72 @@ class InverseDynamicsNode(Node):
 
     def input_stamps(self) -> dict:
         """Stamps (ns) of the newest twist, accel and wrench received (None: none yet)."""
-        return {'twist': self._twist_ns, 'accel': self._accel_ns, 'wrench': self._wrench_ns}
+        return self._stream.newest_stamps()
 
     def counters(self) -> dict:
         """computed, rejected, rejected.<reason> and received.<topic> as in /diagnostics."""
         st = self._stats
         out = {'computed': st.computed, 'rejected': st.rejected}
         out.update({f'rejected.{r}': n for r, n in st.by_reason.items()})
-        out.update({f'received.{t}': n for t, n in st.received.items()})
+        received = self._stream.counters.received
+        out.update({f'received.{t}': received[t] for t in ('pose', 'twist', 'accel', 'wrench')})
         return out
 
-    # ----- input callbacks ---------------------------------------------------------------
+    # ----- input callbacks: messages → the stream → outcomes ---------------------------------
     def _on_twist(self, msg):
-        self._stats.received['twist'] += 1
-        stamp = _stamp_ns(msg.header.stamp)
-        self._twist, self._twist_ns = msg, stamp
-        if self._exact:
-            self._exact_input(self._pending_twists, msg, stamp)
+        self._feed(self._stream.twist, twist_input, msg)
 
     def _on_accel(self, msg):
-        self._stats.received['accel'] += 1
-        stamp = _stamp_ns(msg.header.stamp)
-        self._accel, self._accel_ns = msg, stamp
-        if self._exact:
-            self._exact_input(self._pending_accels, msg, stamp)
+        self._feed(self._stream.accel, accel_input, msg)
 
     def _on_wrench(self, msg):
-        self._stats.received['wrench'] += 1
-        self._wrench, self._wrench_ns = msg, _stamp_ns(msg.header.stamp)
+        self._feed(self._stream.wrench, wrench_input, msg)
 
     def _on_pose(self, msg):
+        self._feed(self._stream.pose, pose_input, msg)
+
+    def _feed(self, method, convert, msg):
         t0 = time.perf_counter_ns()
-        self._stats.received['pose'] += 1
-        stamp = _stamp_ns(msg.header.stamp)
         try:
-            position, rotation = self._pose_arrays(msg)
-            self._check_stamp(stamp)
-        except SetpointError as err:
-            self._reject(err.reason, str(err))
-            return
-        if self._exact:
-            _insert_sorted(self._pending_poses, stamp, (msg, position, rotation))
-            if len(self._pending_poses) > EXACT_BUFFER_LIMIT:
-                self._reject('missing_motion', 'more than {} setpoints waiting for their '
-                             'twist/accel'.format(EXACT_BUFFER_LIMIT))
-                self._pending_poses.popitem(last=False)
-            self._exact_progress(stamp, t0)
-            return
-        self._compute(msg, stamp, position, rotation, self._twist, self._twist_ns,
-                      self._accel, self._accel_ns, t0)
-
-    # ----- sync_policy exact ---------------------------------------------------------------
-    def _exact_input(self, buffer, msg, stamp):
-        if self._last_stamp is not None and stamp <= self._last_stamp:
-            self._stats.ignored_inputs += 1        # its setpoint is computed or past
-            return
-        _insert_sorted(buffer, stamp, msg)
-        if len(buffer) > EXACT_BUFFER_LIMIT:
-            buffer.popitem(last=False)
-            self._stats.ignored_inputs += 1
-        self._exact_progress(stamp, time.perf_counter_ns())
-
-    def _exact_progress(self, stamp, t0):
-        """Compute the set of ``stamp`` if complete, then drop what can no longer match."""
-        if self._exact_newest is None or stamp > self._exact_newest:
-            self._exact_newest = stamp
-        if (stamp in self._pending_poses and stamp in self._pending_twists
-                and stamp in self._pending_accels):
-            msg, position, rotation = self._pending_poses.pop(stamp)
-            twist = self._pending_twists.pop(stamp)
-            accel = self._pending_accels.pop(stamp)
-            # Older setpoints can no longer be computed (their outputs would regress).
-            self._evict(stamp, 'a newer setpoint was complete first')
-            self._compute(msg, stamp, position, rotation, twist, stamp, accel, stamp, t0)
-        horizon = self._exact_newest - self._timeout_ns
-        self._evict(horizon, f'its twist/accel did not arrive within input_timeout '
-                             f'{self._timeout_ns / _NS:g} s')
-
-    def _evict(self, before, why):
-        """Reject pending poses and drop pending twists/accels with stamp < before."""
-        for buffer in (self._pending_poses, self._pending_twists, self._pending_accels):
-            while buffer:
-                oldest = next(iter(buffer))
-                if oldest >= before:
-                    break
-                buffer.popitem(last=False)
-                if buffer is self._pending_poses:
-                    self._reject('missing_motion',
-                                 f'setpoint {oldest / _NS:.9f} s: {why} (sync_policy exact)')
-
-    def _flush_exact(self, why):
-        for _ in range(len(self._pending_poses)):
-            self._reject('missing_motion', why)
-        self._pending_poses.clear()
-        self._pending_twists.clear()
-        self._pending_accels.clear()
-        self._exact_newest = None
-
-    # ----- conversion and validation ------------------------------------------------------
-    def _pose_arrays(self, msg):
-        frame = msg.header.frame_id
-        if frame != self._base_frame:
-            raise SetpointError(f'pose_setpoint frame_id {frame!r} is not the base frame '
-                                f'{self._base_frame!r}', 'wrong_frame')
-        p, o = msg.pose.position, msg.pose.orientation
-        values = (p.x, p.y, p.z, o.x, o.y, o.z, o.w)
-        if not all(map(math.isfinite, values)):
-            raise SetpointError(f'pose_setpoint has a non-finite value: {list(values)}',
-                                'non_finite')
-        norm = math.sqrt(o.x * o.x + o.y * o.y + o.z * o.z + o.w * o.w)
-        if abs(norm - 1.0) > QUATERNION_NORM_TOLERANCE:
-            raise SetpointError(f'pose_setpoint quaternion norm is {norm:.9g}, not 1 '
-                                f'(tolerance {QUATERNION_NORM_TOLERANCE:g})', 'bad_quaternion')
-        return np.array(values[:3]), quaternion_to_matrix(np.array(values[3:]))
-
-    def _check_stamp(self, stamp):
-        last = self._last_stamp
-        if last is None:
-            return
-        if stamp < last:
-            raise SetpointError(f'pose_setpoint stamp {stamp / _NS:.9f} s is older than the '
-                                f'last computed one {last / _NS:.9f} s', 'stamp_regression')
-        if self._exact and (stamp == last or stamp in self._pending_poses):
-            raise SetpointError(f'pose_setpoint stamp {stamp / _NS:.9f} s repeated '
-                                '(sync_policy exact)', 'duplicate_stamp')
-
-    def _motion_vector(self, name, msg, msg_stamp, stamp):
-        """(v, ω) or (a, α) of a twist/accel message for the pose of ``stamp``."""
-        if msg is None:
-            if self._zero_motion and not self._exact:
-                self._stats.motion_zeroed += 1
-                return np.zeros(6), None
-            raise SetpointError(f'no {name}_setpoint received yet', 'missing_motion')
-        age = stamp - msg_stamp
-        if abs(age) > self._timeout_ns:
-            if self._zero_motion and not self._exact:
-                self._stats.motion_zeroed += 1
-                return np.zeros(6), age
-            raise SetpointError(f'{name}_setpoint stamp is {age / _NS:.6g} s from the pose '
-                                f'stamp (input_timeout {self._timeout_ns / _NS:g} s)',
-                                'stale_motion')
-        frame = msg.header.frame_id
-        if frame != self._base_frame:
-            raise SetpointError(f'{name}_setpoint frame_id {frame!r} is not the base frame '
-                                f'{self._base_frame!r}', 'wrong_frame')
-        body = msg.twist if name == 'twist' else msg.accel
-        lin, ang = body.linear, body.angular
-        values = (lin.x, lin.y, lin.z, ang.x, ang.y, ang.z)
-        if not all(map(math.isfinite, values)):
-            raise SetpointError(f'{name}_setpoint has a non-finite value: {list(values)}',
-                                'non_finite')
-        return np.array(values), age
-
-    def _wrench_vector(self, stamp, rotation):
-        """The wrench ON the platform in B for the pose of ``stamp`` (None: no load)."""
-        msg = self._wrench
-        if msg is None:
-            return None, None
-        age = stamp - self._wrench_ns
-        if abs(age) > self._timeout_ns:
-            self._wrench = self._wrench_ns = None
-            self._stats.wrench_dropped += 1
-            self._stats.period_wrench_dropped += 1
-            self.get_logger().warning(
-                f'external_wrench dropped: its stamp is {age / _NS:.6g} s from the pose stamp '
-                f'(input_timeout {self._timeout_ns / _NS:g} s); computing without load',
-                throttle_duration_sec=1.0)
-            return None, age
-        frame = msg.header.frame_id
-        if frame == self._base_frame:
-            in_platform = False
-        elif frame == self._platform_frame:
-            in_platform = True
-        else:
-            raise SetpointError(f'external_wrench frame_id {frame!r} is neither the base frame '
-                                f'{self._base_frame!r} nor the platform frame '
-                                f'{self._platform_frame!r}', 'wrench_frame')
-        f, m = msg.wrench.force, msg.wrench.torque
-        values = (f.x, f.y, f.z, m.x, m.y, m.z)
-        if not all(map(math.isfinite, values)):
-            raise SetpointError(f'external_wrench has a non-finite value: {list(values)}',
-                                'non_finite')
-        wrench = np.array(values)
-        if in_platform:
-            wrench = (rotation @ wrench.reshape(2, 3).T).T.ravel()
-        return wrench, age
-
-    # ----- one setpoint ----------------------------------------------------------------------
-    def _compute(self, msg, stamp, position, rotation, twist_msg, twist_ns, accel_msg,
-                 accel_ns, t0):
-        try:
-            twist, twist_age = self._motion_vector('twist', twist_msg, twist_ns, stamp)
-            accel, accel_age = self._motion_vector('accel', accel_msg, accel_ns, stamp)
-            wrench, wrench_age = self._wrench_vector(stamp, rotation)
-            result = self._dyn.solve(position, rotation, twist, accel, wrench)
-            motion = result.motion
-            wrenches = self._wrench_pubs is not None
-            if not (np.isfinite(result.actuator_forces).all() and np.isfinite(motion.q).all()
-                    and np.isfinite(motion.qd).all()
-                    and (not wrenches or np.isfinite(result.joint_wrenches).all())):
-                raise SetpointError('the core returned a non-finite value', 'non_finite_result')
-            self._publish(msg.header.stamp, result, wrenches)
-        except SetpointError as err:
-            self._reject(err.reason, str(err))
-            return
+            outcomes = method(convert(msg))
         except Exception as err:   # noqa: BLE001 — a message must never crash the node
             self._reject('internal_error', f'{type(err).__name__}: {err}')
             self.get_logger().error(f'unexpected error on a setpoint: {err!r}',
                                     throttle_duration_sec=5.0)
             return
-        self._last_stamp = stamp
+        self._handle(outcomes, t0)
+
+    def _handle(self, outcomes, t0):
+        """Publish every computed setpoint, count every rejected one."""
+        dropped = self._stream.counters.wrench_dropped - self._stats.wrench_dropped
+        if dropped:
+            self._stats.wrench_dropped += dropped
+            self._stats.period_wrench_dropped += dropped
+            self.get_logger().warning(
+                'external_wrench dropped: its stamp is more than input_timeout from the pose '
+                'stamp; computing without load', throttle_duration_sec=1.0)
+        for outcome in outcomes:
+            if isinstance(outcome, Computed):
+                self._publish_computed(outcome, t0)
+            else:
+                self._reject(outcome.reason, outcome.message)
+
+    def _publish_computed(self, outcome, t0):
+        result, motion = outcome.result, outcome.result.motion
+        wrenches = self._wrench_pubs is not None
+        try:
+            if not (np.isfinite(result.actuator_forces).all() and np.isfinite(motion.q).all()
+                    and np.isfinite(motion.qd).all()
+                    and (not wrenches or np.isfinite(result.joint_wrenches).all())):
+                self._reject('non_finite_result', 'the core returned a non-finite value')
+                return
+            stamp = outcome.stamp
+            self._publish(Time(sec=stamp // _NS, nanosec=stamp % _NS), result, wrenches)
+        except Exception as err:   # noqa: BLE001 — a message must never crash the node
+            self._reject('internal_error', f'{type(err).__name__}: {err}')
+            self.get_logger().error(f'unexpected error on a setpoint: {err!r}',
+                                    throttle_duration_sec=5.0)
+            return
         st = self._stats
         elapsed = time.perf_counter_ns() - t0
         st.computed += 1
@@ -624,9 +439,9 @@ class InverseDynamicsNode(Node):
         st.ik_iterations = motion.ik_iterations
         st.leg_condition = float(np.max(motion.leg_condition))
         st.platform_condition = float(motion.platform_condition)
-        st.ages['twist'], st.ages['accel'], st.ages['wrench'] = twist_age, accel_age, wrench_age
+        st.ages.update(outcome.ages)
         now = self.get_clock().now().nanoseconds
-        st.pose_latency = now - stamp
+        st.pose_latency = now - outcome.stamp
         st.last_computed_clock = now
 
     def _publish(self, stamp, result, wrenches):
@@ -719,11 +534,12 @@ class InverseDynamicsNode(Node):
             ('pose_latency_s', seconds(st.pose_latency)),
             ('time_since_last_computed_s', seconds(since)),
             ('wrench_dropped', str(st.wrench_dropped)),
-            ('motion_zeroed', str(st.motion_zeroed)),
-            ('ignored_inputs', str(st.ignored_inputs)),
-            ('pending_setpoints', str(len(self._pending_poses))),
-            *((f'received.{topic}', str(n)) for topic, n in st.received.items()),
-            ('sync_policy', 'exact' if self._exact else 'latest'),
+            ('motion_zeroed', str(self._stream.counters.motion_zeroed)),
+            ('ignored_inputs', str(self._stream.counters.ignored_inputs)),
+            ('pending_setpoints', str(self._stream.pending_setpoints)),
+            *((f'received.{topic}', str(self._stream.counters.received[topic]))
+              for topic in ('pose', 'twist', 'accel', 'wrench')),
+            ('sync_policy', self._stream.sync_policy),
             ('model', self._model_source),
         ]
         status = DiagnosticStatus(

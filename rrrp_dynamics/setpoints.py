@@ -146,6 +146,16 @@ class SetpointStream:
     def exact(self) -> bool:
         return self.sync_policy == 'exact'
 
+    @property
+    def pending_setpoints(self) -> int:
+        """exact: poses waiting for their twist/accel."""
+        return len(self._pending['pose'])
+
+    def newest_stamps(self) -> dict:
+        """Stamps (ns) of the newest twist, accel and wrench (None: none yet)."""
+        return {kind: None if item is None else item.stamp
+                for kind, item in self._newest.items()}
+
     # ----- inputs --------------------------------------------------------------------------
     def twist(self, item: Input) -> list:
         return self._motion_input('twist', item)
