@@ -841,17 +841,17 @@ def replay_live(in_bag: Path, out_bag: Path, *, rate_scale: float | None = None,
                 discovery_timeout: float = 60.0, node_alive=None) -> ReplaySummary:
     """Send the bag's inputs to a running node and record its outputs into ``out_bag``.
 
-    rate_scale None (lockstep): for each stamp, the twist, accel and wrench are sent and
-    handled by the node (barrier), then the pose; the next stamp follows when the node has
-    handled the pose and its outputs are in.  As fast as the node keeps up, nothing
-    dropped, and the node sees the inputs in the order of an offline replay.  A pose
-    without outputs is a reject.  rate_scale S: the recorded timing divided by S (no
-    ordering between topics).  ``node_alive()`` (optional) is polled; False aborts with
-    BagError.
+    Lockstep: for each stamp, the twist, accel and wrench are sent and handled by the node
+    (barrier), then the pose; the next stamp follows when the node has handled the pose and
+    its outputs are in.  Nothing is dropped, and the node sees the inputs in the order of an
+    offline replay.  A pose without outputs is a reject.  rate_scale None: as fast as the
+    node keeps up; rate_scale S: no faster than the recorded timing divided by S (it
+    follows that timing while the node keeps up).  ``node_alive()`` (optional) is polled;
+    False aborts with BagError.
     """
     if rate_scale is not None and not (np.isfinite(rate_scale) and rate_scale > 0):
         raise BagError(f'--rate-scale must be > 0, got {rate_scale!r}')
-    lockstep = rate_scale is None
+    paced = rate_scale is not None
     inputs = [t for t in bag_topics(in_bag) if t in INPUT_TOPICS]
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     check_domain_id()
@@ -862,13 +862,9 @@ def replay_live(in_bag: Path, out_bag: Path, *, rate_scale: float | None = None,
             link.wait_ready(inputs, discovery_timeout, node_alive)
             before = dict(link.diagnostics or {})
             link.warn_on_gravity(recorded_gravity(in_bag), timeout)
-            if not lockstep and link.sync_policy == 'latest':
-                print('rrrp-dynamics: warning: the node runs sync_policy latest: with '
-                      '--rate-scale a pose may be handled before its twist/accel (use '
-                      'sync_policy:=exact, or lockstep)', file=sys.stderr)
             start = first = None
             for group_time, group in input_groups(in_bag):
-                if not lockstep:
+                if paced:
                     if first is None:
                         start, first = time.perf_counter(), group_time
                     delay = start + (group_time - first) / 1e9 / rate_scale - time.perf_counter()
@@ -880,7 +876,7 @@ def replay_live(in_bag: Path, out_bag: Path, *, rate_scale: float | None = None,
                 for topic, raw in group:
                     if topic != POSE_TOPIC:
                         link.publish(topic, raw)
-                if lockstep and poses and len(group) > len(poses):
+                if poses and len(group) > len(poses):
                     link.barrier(timeout)
                 stamps = []
                 for raw in poses:
@@ -889,12 +885,12 @@ def replay_live(in_bag: Path, out_bag: Path, *, rate_scale: float | None = None,
                     sent[stamps[-1]] = time.perf_counter()
                     link.publish(POSE_TOPIC, raw)
                 summary.inputs += len(stamps)
-                if lockstep and stamps:
+                if stamps:
                     handled = link.barrier(timeout)
                     link.wait_for(lambda: all(link.complete(s) for s in stamps),
                                   OUTPUT_GRACE if handled else timeout, node_alive, writer)
             link.wait_for(lambda: all(link.complete(s) for s in sent),
-                          OUTPUT_GRACE if lockstep else timeout, node_alive, writer)
+                          OUTPUT_GRACE, node_alive, writer)
             with link.condition:
                 done = [s for s in sent if link.complete(s)]
                 reports = link.diagnostics_count
@@ -961,8 +957,8 @@ def add_commands(sub):
                       help='send the inputs to a running inverse_dynamics_node and record '
                            'its outputs')
     replay.add_argument('--rate-scale', type=float, metavar='S',
-                        help='--live: follow the recorded timing, S times as fast (default: '
-                             'lockstep, as fast as the node keeps up)')
+                        help='--live: no faster than the recorded timing, S times as fast '
+                             '(default: as fast as the node keeps up); lockstep either way')
     replay.add_argument('--timeout', type=float, default=5.0,
                         help='--live: seconds to wait for the outputs of a setpoint (default 5)')
     replay.add_argument('--namespace', default='',
