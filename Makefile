@@ -25,6 +25,11 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(BIN)/python -m pytest -q test
 
+bench: $(STAMP)
+	$(BIN)/python bench/pipeline.py
+	$(BIN)/python bench/batch.py --setpoints 50000
+	$(BIN)/python bench/node_latency.py
+
 colcon: $(STAMP)
 	$(BIN)/pip install --quiet colcon-common-extensions
 	rm -rf build install log

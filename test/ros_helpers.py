@@ -1,5 +1,5 @@
-"""Plumbing shared by the robustness tests (test_fuzz_node, test_robust_*): real rclpy, no
-mocks.
+"""Plumbing shared by the tests of the ROS node (test_node, test_fuzz_node, test_robust_*):
+real rclpy, no mocks.
 
 Every test module that talks ROS uses its own domain id and keeps DDS on this machine
 (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST); ``ros_context`` gives it an rclpy Context of its
@@ -77,7 +77,8 @@ def wait_until(predicate, what, timeout=TIMEOUT, interval=0.0002):
 
 
 def node_script() -> str:
-    """The installed console script inverse_dynamics_node (next to this Python first)."""
+    """The installed console script inverse_dynamics_node (next to this Python first, then
+    on PATH, then where colcon installs it)."""
     import pytest
     path = Path(sys.executable).parent / NODE_NAME
     if path.exists():
@@ -85,6 +86,13 @@ def node_script() -> str:
     found = shutil.which(NODE_NAME)
     if found:
         return found
+    try:                                   # colcon: installed under lib/rrrp_dynamics
+        from ament_index_python.packages import get_package_prefix
+        path = Path(get_package_prefix('rrrp_dynamics')) / 'lib' / 'rrrp_dynamics' / NODE_NAME
+        if path.exists():
+            return str(path)
+    except Exception:   # noqa: BLE001 — not in an ament index
+        pass
     pytest.skip(f'{NODE_NAME} console script not installed next to {sys.executable}')
 
 

@@ -12,11 +12,8 @@ import dataclasses
 import itertools
 import math
 import os
-import shutil
 import signal
 import subprocess
-import sys
-import threading
 import time
 from pathlib import Path
 
@@ -24,27 +21,18 @@ import numpy as np
 import pytest
 import yaml
 
-DOMAIN_ID = 41
-ROS_ENV = {'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST', 'ROS_DOMAIN_ID': str(DOMAIN_ID)}
 # Before rclpy is imported: every test module uses LOCALHOST, so this one is safe to set for
 # the whole process; the domain id is set by the fixture below (and passed to rclpy.init).
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 
 rclpy = pytest.importorskip('rclpy')
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: E402
-from geometry_msgs.msg import (AccelStamped, PoseStamped, TwistStamped,  # noqa: E402
-                               WrenchStamped)
+import ros_helpers as rh  # noqa: E402
+from diagnostic_msgs.msg import DiagnosticStatus  # noqa: E402
 from rcl_interfaces.msg import ParameterType  # noqa: E402
-from rclpy.context import Context  # noqa: E402
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor  # noqa: E402
-from rclpy.node import Node  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.parameter_client import AsyncParameterClient  # noqa: E402
-from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
-from rclpy.signals import SignalHandlerOptions  # noqa: E402
-from sensor_msgs.msg import JointState  # noqa: E402
-from std_msgs.msg import Float64MultiArray  # noqa: E402
+from ros_helpers import SEC, TIMEOUT, wait_until  # noqa: E402
 
 from rrrp_dynamics.dynamics import JOINT_NUMBERS, InverseDynamics  # noqa: E402
 from rrrp_dynamics.model import default_model_dict  # noqa: E402
@@ -54,65 +42,18 @@ from rrrp_dynamics.rotation import (matrix_to_quaternion, quaternion_to_matrix, 
                                     rpy_to_matrix)
 from rrrp_dynamics.trajectory import PAPER_TIMES, paper_condition  # noqa: E402
 
-TIMEOUT = 60.0          # s: generous, for a slow noisy machine
+DOMAIN_ID = 41
 REPO = Path(__file__).resolve().parents[1]
 NODE_CONFIG = REPO / 'config' / 'inverse_dynamics_node.yaml'
-SEC = 1_000_000_000
 HOME = (0.0, 0.0, 0.295)
 HOME_FORCE = 16.99994   # spec §5/§7: every leg at rest at home under gravity
 
 
-def wait_until(predicate, what, timeout=TIMEOUT, interval=0.005):
-    deadline = time.monotonic() + timeout
-    while True:
-        value = predicate()
-        if value:
-            return value
-        if time.monotonic() > deadline:
-            raise AssertionError(f'timed out after {timeout} s waiting for {what}')
-        time.sleep(interval)
-
-
-# ----- ROS plumbing ---------------------------------------------------------------------------
+# ----- ROS plumbing (ros_helpers) -------------------------------------------------------------
 @pytest.fixture(scope='module')
 def context():
-    saved = {key: os.environ.get(key) for key in ROS_ENV}
-    os.environ.update(ROS_ENV)
-    ctx = Context()
-    rclpy.init(context=ctx, domain_id=DOMAIN_ID, signal_handler_options=SignalHandlerOptions.NO)
-    yield ctx
-    ctx.try_shutdown()
-    for key, value in saved.items():
-        if value is None:
-            os.environ.pop(key, None)
-        else:
-            os.environ[key] = value
-
-
-class Spinner:
-    """A SingleThreadedExecutor spinning some nodes in a background thread."""
-
-    def __init__(self, ctx, *nodes):
-        self.executor = SingleThreadedExecutor(context=ctx)
-        for node in nodes:
-            self.executor.add_node(node)
-        self.error = None
-        self.thread = threading.Thread(target=self._run, daemon=True)
-        self.thread.start()
-
-    def _run(self):
-        try:
-            self.executor.spin()
-        except ExternalShutdownException:
-            pass
-        except BaseException as err:   # noqa: BLE001 — reported by stop()
-            self.error = err
-
-    def stop(self):
-        self.executor.shutdown(timeout_sec=10.0)
-        self.thread.join(timeout=10.0)
-        assert not self.thread.is_alive(), 'executor thread did not stop'
-        assert self.error is None, f'a callback raised: {self.error!r}'
+    with rh.ros_context(DOMAIN_ID) as ctx:
+        yield ctx
 
 
 @dataclasses.dataclass
@@ -136,104 +77,24 @@ class Setpoint:
     def replace(self, **changes):
         return dataclasses.replace(self, **changes)
 
-
-def _stamp(msg, ns):
-    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(int(ns), SEC)
-
-
-def _ns(stamp):
-    return stamp.sec * SEC + stamp.nanosec
-
-
-def pose_msg(sp):
-    msg = PoseStamped()
-    _stamp(msg, sp.stamp)
-    msg.header.frame_id = sp.pose_frame
-    p, o = msg.pose.position, msg.pose.orientation
-    p.x, p.y, p.z = map(float, sp.position)
-    o.x, o.y, o.z, o.w = map(float, sp.quat)
-    return msg
+    def message(self, kind):
+        """The message of input ``kind``: 'pose', 'twist', 'accel' or 'wrench'."""
+        if kind == 'pose':
+            return rh.pose_msg(self.stamp, self.pose_frame, self.position, self.quat)
+        build, stamp, frame, values = {
+            'twist': (rh.twist_msg, self.twist_stamp, self.twist_frame, self.twist),
+            'accel': (rh.accel_msg, self.accel_stamp, self.accel_frame, self.accel),
+            'wrench': (rh.wrench_msg, self.wrench_stamp, self.wrench_frame, self.wrench),
+        }[kind]
+        return build(self.stamp if stamp is None else stamp, frame, values)
 
 
-def twist_msg(sp):
-    msg = TwistStamped()
-    _stamp(msg, sp.stamp if sp.twist_stamp is None else sp.twist_stamp)
-    msg.header.frame_id = sp.twist_frame
-    v = list(map(float, sp.twist))
-    (msg.twist.linear.x, msg.twist.linear.y, msg.twist.linear.z,
-     msg.twist.angular.x, msg.twist.angular.y, msg.twist.angular.z) = v
-    return msg
-
-
-def accel_msg(sp):
-    msg = AccelStamped()
-    _stamp(msg, sp.stamp if sp.accel_stamp is None else sp.accel_stamp)
-    msg.header.frame_id = sp.accel_frame
-    v = list(map(float, sp.accel))
-    (msg.accel.linear.x, msg.accel.linear.y, msg.accel.linear.z,
-     msg.accel.angular.x, msg.accel.angular.y, msg.accel.angular.z) = v
-    return msg
-
-
-def wrench_msg(sp):
-    msg = WrenchStamped()
-    _stamp(msg, sp.stamp if sp.wrench_stamp is None else sp.wrench_stamp)
-    msg.header.frame_id = sp.wrench_frame
-    v = list(map(float, sp.wrench))
-    (msg.wrench.force.x, msg.wrench.force.y, msg.wrench.force.z,
-     msg.wrench.torque.x, msg.wrench.torque.y, msg.wrench.torque.z) = v
-    return msg
-
-
-class Probe:
-    """The test side: publishes setpoints to a node's namespace, records its outputs."""
-
-    INPUTS = {'pose': (PoseStamped, 'pose_setpoint'), 'twist': (TwistStamped, 'twist_setpoint'),
-              'accel': (AccelStamped, 'accel_setpoint'), 'wrench': (WrenchStamped,
-                                                                    'external_wrench')}
+class SetpointProbe(rh.Probe):
+    """The shared probe, sending Setpoints and waiting for the node's answers to them."""
 
     def __init__(self, ctx, namespace, target=None, joint_wrenches=False, name='probe'):
-        self.namespace = namespace
+        super().__init__(ctx, namespace, name=name, joint_wrenches=joint_wrenches)
         self.target = target            # the node under test when in-process (or None)
-        self.node = Node(name, namespace=namespace + '_probe', context=ctx)
-        qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
-        self.pubs = {name: self.node.create_publisher(kind, f'{namespace}/{topic}', qos)
-                     for name, (kind, topic) in self.INPUTS.items()}
-        self.forces, self.efforts, self.states, self.diagnostics = [], [], [], []
-        self.wrenches = {}
-        subs = [
-            self.node.create_subscription(Float64MultiArray, f'{namespace}/actuator_forces',
-                                          self.forces.append, qos),
-            self.node.create_subscription(JointState, f'{namespace}/actuator_efforts',
-                                          self.efforts.append, qos),
-            self.node.create_subscription(JointState, f'{namespace}/joint_states',
-                                          self.states.append, qos),
-            self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, qos),
-        ]
-        if joint_wrenches:
-            for j in range(1, 7):
-                for i in JOINT_NUMBERS:
-                    received = self.wrenches[j, i] = []
-                    subs.append(self.node.create_subscription(
-                        WrenchStamped, f'{namespace}/joint_wrenches/leg{j}/joint{i}',
-                        received.append, qos))
-        self.subs = subs
-        self.spinner = Spinner(ctx, self.node)
-
-    def _on_diag(self, msg):
-        for status in msg.status:
-            if status.name.startswith(self.namespace.lstrip('/') + '/'):
-                values = {kv.key: kv.value for kv in status.values}
-                self.diagnostics.append((status.level, status.message, values))
-
-    def wait_connected(self, timeout=TIMEOUT):
-        wait_until(lambda: all(p.get_subscription_count() > 0 for p in self.pubs.values())
-                   and all(s.get_publisher_count() > 0 for s in self.subs),
-                   f'the node in {self.namespace} to be connected', timeout)
-
-    def close(self):
-        self.spinner.stop()
-        self.node.destroy_node()
 
     # ----- sending ---------------------------------------------------------------------
     def _received(self):
@@ -244,9 +105,9 @@ class Probe:
         has them, so that the pose that follows is computed with them."""
         before = self._received() if self.target else None
         sent = {}
-        for name, build in (('twist', twist_msg), ('accel', accel_msg), ('wrench', wrench_msg)):
+        for name in ('twist', 'accel', 'wrench'):
             if getattr(sp, name) is not None:
-                self.pubs[name].publish(build(sp))
+                self.publish(name, sp.message(name))
                 sent[name] = 1
         if self.target is not None:
             wait_until(lambda: all(self._received()[f'received.{n}'] >= before[f'received.{n}'] + 1
@@ -254,7 +115,7 @@ class Probe:
 
     def send(self, sp):
         self.publish_inputs(sp)
-        self.pubs['pose'].publish(pose_msg(sp))
+        self.publish('pose', sp.message('pose'))
 
     def send_exact(self, sp, order):
         """sync_policy exact: the wrench first (it is not part of the set), then pose,
@@ -262,31 +123,21 @@ class Probe:
         if sp.wrench is not None:
             self.publish_inputs(sp.replace(twist=None, accel=None))
         for name in order:
-            build = {'pose': pose_msg, 'twist': twist_msg, 'accel': accel_msg}[name]
-            self.pubs[name].publish(build(sp))
+            self.publish(name, sp.message(name))
 
     # ----- receiving -------------------------------------------------------------------
     def wait_output(self, stamp, timeout=TIMEOUT):
         """Wait for the efforts of ``stamp`` and the matching actuator_forces; returns the
         index of that output."""
         def done():
-            if not self.efforts or _ns(self.efforts[-1].header.stamp) != stamp:
+            if not self.efforts or rh.stamp_ns(self.efforts[-1].header.stamp) != stamp:
                 return False
             return len(self.forces) >= len(self.efforts)
-        wait_until(done, f'the output of stamp {stamp / SEC:.9f} s', timeout)
+        self.wait(done, f'the output of stamp {stamp / SEC:.9f} s', timeout)
         return len(self.efforts) - 1
 
     def output_stamps(self):
-        return [_ns(msg.header.stamp) for msg in self.efforts]
-
-    def wait_diag(self, predicate, what, timeout=TIMEOUT):
-        """The newest diagnostics report (level, message, values) that satisfies predicate."""
-        def find():
-            for report in reversed(self.diagnostics[-5:]):
-                if predicate(*report):
-                    return report
-            return None
-        return wait_until(find, what, timeout)
+        return [rh.stamp_ns(msg.header.stamp) for msg in self.efforts]
 
     def wait_counts(self, computed, **rejected):
         """Diagnostics with these counters; checks that rejected = Σ rejected.<reason>."""
@@ -295,7 +146,7 @@ class Probe:
         def ok(level, message, values):
             return (values['computed'] == str(computed) and values['rejected'] == str(total)
                     and all(values[f'rejected.{r}'] == str(n) for r, n in rejected.items()))
-        level, message, values = self.wait_diag(
+        level, message, values = self.wait_diagnostics(
             ok, f'diagnostics with computed={computed}, rejected={rejected}')
         by_reason = {k: int(v) for k, v in values.items() if k.startswith('rejected.')}
         assert sum(by_reason.values()) == int(values['rejected'])
@@ -309,8 +160,8 @@ class Rig:
         overrides = [Parameter(name, value=value) for name, value in params.items()]
         self.node = InverseDynamicsNode(context=ctx, namespace=namespace,
                                         parameter_overrides=overrides)
-        self.spinner = Spinner(ctx, self.node)
-        self.probe = Probe(ctx, namespace, self.node, joint_wrenches=joint_wrenches)
+        self.spinner = rh.Spinner(ctx, self.node)
+        self.probe = SetpointProbe(ctx, namespace, self.node, joint_wrenches=joint_wrenches)
         self.probe.wait_connected()
         self.params_client = None
 
@@ -403,7 +254,7 @@ def test_paper_condition_3_matches_the_core(rig):
     # Exactly one output per setpoint, stamped with the setpoint's stamp.
     assert probe.output_stamps() == [sp.stamp for sp in setpoints]
     assert len(probe.forces) == len(setpoints)
-    assert [_ns(m.header.stamp) for m in probe.states] == [sp.stamp for sp in setpoints]
+    assert [rh.stamp_ns(m.header.stamp) for m in probe.states] == [sp.stamp for sp in setpoints]
     for k, (sp, res) in enumerate(zip(setpoints, expected)):
         forces, efforts, states = probe.forces[k], probe.efforts[k], probe.states[k]
         assert_close(forces.data, res.actuator_forces, what=f'actuator_forces t={sp.stamp}')
@@ -420,7 +271,7 @@ def test_paper_condition_3_matches_the_core(rig):
             for b, i in enumerate(JOINT_NUMBERS):
                 msg = probe.wrenches[j, i][k]
                 assert msg.header.frame_id == f'leg{j}_joint{i}'
-                assert _ns(msg.header.stamp) == sp.stamp
+                assert rh.stamp_ns(msg.header.stamp) == sp.stamp
                 w = msg.wrench
                 got = [w.force.x, w.force.y, w.force.z, w.torque.x, w.torque.y, w.torque.z]
                 assert_close(got, res.joint_wrenches[j - 1, b], what=f'leg{j}/joint{i}')
@@ -741,10 +592,10 @@ def test_joint_wrenches_can_be_switched_on_at_run_time(rig):
     assert all(res.successful for res in r.set_parameters(publish_joint_wrenches=True))
     assert len(wait_until(lambda: len(wrench_topics()) == 30 and wrench_topics(),
                           'the 30 joint wrench publishers')) == 30
-    probe = Probe(r.probe.node.context, r.probe.namespace, None, joint_wrenches=True,
-                  name='wrench_probe')
+    probe = rh.Probe(r.probe.node.context, r.probe.namespace, name='wrench_probe',
+                     outputs=False, joint_wrenches=True, diagnostics=False)
     try:
-        wait_until(lambda: all(s.get_publisher_count() > 0 for s in probe.subs[4:]),
+        wait_until(lambda: all(s.get_publisher_count() > 0 for s in probe.subs),
                    'joint wrench subscriptions to match')
         sp = Setpoint(stamp=SEC)
         r.probe.send(sp)
@@ -762,14 +613,14 @@ def test_condition_warning_in_diagnostics(rig):
     r = rig(condition_warn=50.0)       # home: leg condition ≈ 8.2, platform ≈ 108
     r.probe.send(Setpoint(stamp=SEC))
     r.probe.wait_output(SEC)
-    level, message, values = r.probe.wait_diag(
+    level, message, values = r.probe.wait_diagnostics(
         lambda lv, msg, vals: vals['computed'] == '1' and lv == DiagnosticStatus.WARN,
         'a WARN report')
     assert 'condition' in message
     assert float(values['platform_condition']) > 50.0
     assert 1.0 < float(values['leg_condition_max']) < 50.0
     assert all(res.successful for res in r.set_parameters(condition_warn=1e3))
-    r.probe.wait_diag(lambda lv, msg, vals: lv == DiagnosticStatus.OK, 'an OK report')
+    r.probe.wait_diagnostics(lambda lv, msg, vals: lv == DiagnosticStatus.OK, 'an OK report')
 
 
 def test_start_up_errors_name_the_parameter(context, tmp_path):
@@ -791,34 +642,10 @@ def test_start_up_errors_name_the_parameter(context, tmp_path):
 
 
 # ----- the console script --------------------------------------------------------------------
-def _script():
-    path = Path(sys.executable).parent / NODE_NAME
-    if path.exists():
-        return str(path)
-    found = shutil.which(NODE_NAME)
-    if found:
-        return found
-    try:                                   # colcon: installed under lib/rrrp_dynamics
-        from ament_index_python.packages import get_package_prefix
-        path = Path(get_package_prefix('rrrp_dynamics')) / 'lib' / 'rrrp_dynamics' / NODE_NAME
-        if path.exists():
-            return str(path)
-    except Exception:   # noqa: BLE001 — not in an ament index
-        pass
-    pytest.skip(f'{NODE_NAME} console script not installed next to {sys.executable}')
-
-
-def _run_env():
-    env = dict(os.environ)
-    env.update(ROS_ENV)
-    env['PYTHONUNBUFFERED'] = '1'
-    return env
-
-
 def _answers(context, namespace, proc):
     """Send home setpoints (one twist/accel stamp, equal pose stamps) until the node in a
     subprocess answers; returns the first efforts message."""
-    probe = Probe(context, namespace)
+    probe = SetpointProbe(context, namespace)
     try:
         wait_until(lambda: proc.poll() is not None
                    or (all(p.get_subscription_count() > 0 for p in probe.pubs.values())
@@ -860,9 +687,9 @@ def test_console_script_starts_answers_and_stops_cleanly(context, tmp_path, form
         override.write_text('/**/inverse_dynamics_node:\n  ros__parameters:\n'
                             '    missing_motion: zero\n    input_timeout: 0.25\n')
         ros_args = ['--params-file', str(NODE_CONFIG), '--params-file', str(override)]
-    proc = subprocess.Popen([_script(), '--ros-args', '-r', f'__ns:={namespace}', *ros_args],
+    proc = subprocess.Popen([rh.node_script(), '--ros-args', '-r', f'__ns:={namespace}', *ros_args],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            env=_run_env())
+                            env=rh.subprocess_env(DOMAIN_ID))
     try:
         efforts = _answers(context, namespace, proc)
         assert_close(efforts.effort, [HOME_FORCE] * 6, tol=1e-5)
@@ -895,8 +722,9 @@ def test_console_script_start_up_error_is_one_line_and_exit_2(tmp_path, case):
     else:
         path = tmp_path / 'no_such_params.yaml'
         args, needles = ['--params-file', str(path)], [str(path)]
-    proc = subprocess.run([_script(), '--ros-args', '-r', '__ns:=/idn_fail', *args],
-                          capture_output=True, text=True, env=_run_env(), timeout=TIMEOUT)
+    proc = subprocess.run([rh.node_script(), '--ros-args', '-r', '__ns:=/idn_fail', *args],
+                          capture_output=True, text=True, env=rh.subprocess_env(DOMAIN_ID),
+                          timeout=TIMEOUT)
     assert proc.returncode == 2, proc.stderr
     lines = [line for line in proc.stderr.splitlines() if line.strip()]
     assert len(lines) == 1, proc.stderr
@@ -906,16 +734,17 @@ def test_console_script_start_up_error_is_one_line_and_exit_2(tmp_path, case):
 
 
 def test_console_script_refuses_stray_arguments_and_has_help():
-    proc = subprocess.run([_script(), 'model.yaml'], capture_output=True, text=True,
-                          env=_run_env(), timeout=TIMEOUT)
+    proc = subprocess.run([rh.node_script(), 'model.yaml'], capture_output=True, text=True,
+                          env=rh.subprocess_env(DOMAIN_ID), timeout=TIMEOUT)
     assert proc.returncode == 2
     assert 'model.yaml' in proc.stderr and 'Traceback' not in proc.stderr
-    proc = subprocess.run([_script(), '--help'], capture_output=True, text=True,
-                          env=_run_env(), timeout=TIMEOUT)
+    proc = subprocess.run([rh.node_script(), '--help'], capture_output=True, text=True,
+                          env=rh.subprocess_env(DOMAIN_ID), timeout=TIMEOUT)
     assert proc.returncode == 0
     assert 'model_file' in proc.stdout
-    proc = subprocess.run([_script(), '--ros-args', '-p', 'use_sim_time:=1'],
-                          capture_output=True, text=True, env=_run_env(), timeout=TIMEOUT)
+    proc = subprocess.run([rh.node_script(), '--ros-args', '-p', 'use_sim_time:=1'],
+                          capture_output=True, text=True, env=rh.subprocess_env(DOMAIN_ID),
+                          timeout=TIMEOUT)
     assert proc.returncode == 2, proc.stderr
     assert 'use_sim_time' in proc.stderr and 'Traceback' not in proc.stderr
 
