@@ -39,6 +39,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import AccelStamped, PoseStamped, TwistStamped, WrenchStamped
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterType, SetParametersResult)
+from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
@@ -65,6 +66,9 @@ CORE_REASONS = ('bad_input', 'ik_not_converged', 'stroke_limit', 'leg_singularit
 REJECT_REASONS = STREAM_REASONS + CORE_REASONS + NODE_REASONS
 
 _NS = NS
+#: No QoS-event handlers: rclpy gives every publisher two by default, and the executor adds
+#: every handler to its wait set on every wait (60 for the joint-wrench topics).
+_NO_EVENT_HANDLERS = PublisherEventCallbacks(use_default_callbacks=False)
 
 
 class StartupError(Exception):
@@ -348,7 +352,8 @@ class InverseDynamicsNode(Node):
 
     def _create_wrench_publishers(self):
         self._wrench_pubs = [
-            self.create_publisher(WrenchStamped, f'joint_wrenches/leg{j}/joint{i}', self._qos)
+            self.create_publisher(WrenchStamped, f'joint_wrenches/leg{j}/joint{i}', self._qos,
+                                  event_callbacks=_NO_EVENT_HANDLERS)
             for j, i in WRENCH_JOINTS]
         self._wrench_msgs = [WrenchStamped() for _ in WRENCH_JOINTS]
         for msg, (j, i) in zip(self._wrench_msgs, WRENCH_JOINTS):
