@@ -374,7 +374,7 @@ class InverseDynamics:
         x = self._warm_start()
         if not np.linalg.norm(matrix @ x - rhs) < b_norm:     # worse than starting from 0
             x = np.zeros(self.size)
-        for attempt in range(2):
+        for _ in range(2):                     # at most one refactorisation and retry
             counter = _Counter()
             x, _ = spla.gmres(matrix, rhs, x0=x, rtol=self.rtol * 1e-2, atol=0.0,
                               M=self._preconditioner, maxiter=1,

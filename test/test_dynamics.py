@@ -141,7 +141,7 @@ def stewart_closed_form(model, state, wrench, gravity):
     """Massless legs with point joints: Σ f_j s_j = m(a_C − g) − F, Σ f_j r_j × s_j =
     Iα + ω × Iω + c × m(a_C − g) − M (about O_P): f = J⁻ᵀ·w."""
     p, rot = state.position, state.rotation
-    v, w, a, alpha = state.twist[:3], state.twist[3:], state.accel[:3], state.accel[3:]
+    w, a, alpha = state.twist[3:], state.accel[:3], state.accel[3:]
     r = model.platform_points @ rot.T                          # O_P → O_Pj, in B
     legs = p + r - model.base_points
     s = legs / np.linalg.norm(legs, axis=1, keepdims=True)
