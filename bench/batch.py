@@ -5,13 +5,12 @@
 Writes a CSV of smooth random motions at 1 kHz (±15 mm, ±10 mm in z, ±5°, 0.2–3 Hz, with
 an external wrench), then for each solver runs the whole process ``rrrp-dynamics solve``
 (start-up, CSV parsing, solving, writing) and prints setpoints per second, peak memory
-(max RSS of the child), and the largest force difference to ``direct``; then the in-process
+(the child's own max RSS), and the largest force difference to ``direct``; then the in-process
 rate of ``InverseDynamics.solve_batch`` alone (no CSV).
 """
 import argparse
 import csv
-import resource
-import subprocess
+import os
 import sys
 import tempfile
 import time
@@ -50,15 +49,21 @@ def write_input(path, table):
 
 
 def run_cli(solver, source, target):
-    before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    """Wall time and the child's own peak RSS (MB) of one ``rrrp-dynamics solve``."""
+    argv = [str(SCRIPT), 'solve', '--input', str(source), '--output', str(target),
+            '--solver', solver]
+    devnull = os.open(os.devnull, os.O_WRONLY)
     start = time.perf_counter()
-    done = subprocess.run([str(SCRIPT), 'solve', '--input', str(source), '--output',
-                           str(target), '--solver', solver], capture_output=True, text=True)
+    try:
+        pid = os.posix_spawn(argv[0], argv, os.environ,
+                             file_actions=[(os.POSIX_SPAWN_DUP2, devnull, 1)])
+        _, status, usage = os.wait4(pid, 0)
+    finally:
+        os.close(devnull)
     elapsed = time.perf_counter() - start
-    if done.returncode:
-        raise SystemExit(f'{solver}: {done.stderr}')
-    peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
-    return elapsed, max(peak, before) / 1024.0       # ru_maxrss is in KiB on Linux
+    if os.waitstatus_to_exitcode(status):
+        raise SystemExit(f'{solver}: rrrp-dynamics solve failed')
+    return elapsed, usage.ru_maxrss / 1024.0         # ru_maxrss is in KiB on Linux
 
 
 def main():
