@@ -105,7 +105,7 @@ def time_of_stamp(stamp: int) -> float:
 
 
 def stamp_of_header(header) -> int:
-    return header.stamp.sec * 10**9 + header.stamp.nanosec
+    return setpoints.stamp_ns(header.stamp)
 
 
 def _rosbag2():

@@ -207,10 +207,6 @@ class InverseDynamics:
         self._values = np.empty(1 + 90 + 270)
         self._values[0] = 1.0
 
-    @property
-    def nnz(self) -> int:
-        return self._matrix.nnz
-
     # ----- one setpoint ----------------------------------------------------------------
     def solve(self, position, orientation, twist, accel, wrench=None, gravity=None
               ) -> DynamicsResult:

@@ -58,11 +58,6 @@ class LegMotion:
     leg_condition: np.ndarray     # (6,) scaled condition number of each leg Jacobian
     platform_condition: float     # scaled condition number of the actuator Jacobian
 
-    @property
-    def axes(self) -> np.ndarray:
-        """Z_i of every frame, (6, 6, 3)."""
-        return self.rotation[..., 2]
-
 
 class LegKinematics:
     """The six legs of one model; keeps the last IK solution (with its Jacobian) as the

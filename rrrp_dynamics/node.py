@@ -364,10 +364,6 @@ class InverseDynamicsNode(Node):
     def dynamics(self) -> InverseDynamics:
         return self._dyn
 
-    def input_stamps(self) -> dict:
-        """Stamps (ns) of the newest twist, accel and wrench received (None: none yet)."""
-        return self._stream.newest_stamps()
-
     def counters(self) -> dict:
         """computed, rejected, rejected.<reason> and received.<topic> as in /diagnostics."""
         st = self._stats

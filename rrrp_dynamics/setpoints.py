@@ -151,11 +151,6 @@ class SetpointStream:
         """exact: poses waiting for their twist/accel."""
         return len(self._pending['pose'])
 
-    def newest_stamps(self) -> dict:
-        """Stamps (ns) of the newest twist, accel and wrench (None: none yet)."""
-        return {kind: None if item is None else item.stamp
-                for kind, item in self._newest.items()}
-
     # ----- inputs --------------------------------------------------------------------------
     def twist(self, item: Input) -> list:
         return self._motion_input('twist', item)

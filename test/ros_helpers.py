@@ -28,6 +28,8 @@ from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
+from rrrp_dynamics.setpoints import stamp_ns  # noqa: F401  (the package's, re-exported)
+
 SEC = 1_000_000_000
 TIMEOUT = 60.0                  # s, for any single wait
 NODE_NAME = 'inverse_dynamics_node'
@@ -137,10 +139,6 @@ class Spinner:
 # ----- messages -----------------------------------------------------------------------------
 def set_stamp(msg, ns: int):
     msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(int(ns), SEC)
-
-
-def stamp_ns(stamp) -> int:
-    return stamp.sec * SEC + stamp.nanosec
 
 
 def pose_msg(stamp, frame, position, quat):
