@@ -151,33 +151,34 @@ def pose_msg(stamp, frame, position, quat):
     return msg
 
 
-def _six(vectors, values):
-    lin, ang = vectors
+#: Stamped message type -> (field, its two 3-vectors).
+_SIX_FIELDS = {TwistStamped: ('twist', 'linear', 'angular'),
+               AccelStamped: ('accel', 'linear', 'angular'),
+               WrenchStamped: ('wrench', 'force', 'torque')}
+
+
+def _six_msg(msg_type, stamp, frame, values):
+    """A stamped twist/accel/wrench message of six numbers."""
+    msg = msg_type()
+    set_stamp(msg, stamp)
+    msg.header.frame_id = frame
+    field, first, second = _SIX_FIELDS[msg_type]
+    body = getattr(msg, field)
+    lin, ang = getattr(body, first), getattr(body, second)
     lin.x, lin.y, lin.z, ang.x, ang.y, ang.z = map(float, values)
+    return msg
 
 
 def twist_msg(stamp, frame, values):
-    msg = TwistStamped()
-    set_stamp(msg, stamp)
-    msg.header.frame_id = frame
-    _six((msg.twist.linear, msg.twist.angular), values)
-    return msg
+    return _six_msg(TwistStamped, stamp, frame, values)
 
 
 def accel_msg(stamp, frame, values):
-    msg = AccelStamped()
-    set_stamp(msg, stamp)
-    msg.header.frame_id = frame
-    _six((msg.accel.linear, msg.accel.angular), values)
-    return msg
+    return _six_msg(AccelStamped, stamp, frame, values)
 
 
 def wrench_msg(stamp, frame, values):
-    msg = WrenchStamped()
-    set_stamp(msg, stamp)
-    msg.header.frame_id = frame
-    _six((msg.wrench.force, msg.wrench.torque), values)
-    return msg
+    return _six_msg(WrenchStamped, stamp, frame, values)
 
 
 INPUT_TOPICS = {'pose': (PoseStamped, 'pose_setpoint'),
