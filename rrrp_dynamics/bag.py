@@ -391,8 +391,7 @@ def make_bag(path: Path, setpoints, storage: str = 'sqlite3', custom_data=None) 
 
 
 # ----- the node's semantics, without ROS (rrrp_dynamics.setpoints) ----------------------------
-#: The node's default input_timeout (s).
-DEFAULT_INPUT_TIMEOUT = 0.1
+DEFAULT_INPUT_TIMEOUT = setpoints.DEFAULT_INPUT_TIMEOUT
 _FEED = {POSE_TOPIC: ('pose', setpoints.pose_input), TWIST_TOPIC: ('twist', setpoints.twist_input),
          ACCEL_TOPIC: ('accel', setpoints.accel_input),
          WRENCH_TOPIC: ('wrench', setpoints.wrench_input)}

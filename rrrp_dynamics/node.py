@@ -52,9 +52,10 @@ from .dynamics import FORMULATIONS, SOLVERS, InverseDynamics
 from .errors import ModelError
 from .kinematics import SINGULARITY_CONDITION
 from .model import N_LEGS, default_model, load_model
-from .setpoints import (ACTUATOR_NAMES, JOINT_STATE_NAMES, MISSING_MOTION_POLICIES, NS,
-                        STREAM_REASONS, SYNC_POLICIES, WRENCH_JOINTS, Computed, SetpointStream,
-                        accel_input, pose_input, twist_input, wrench_input)
+from .setpoints import (ACTUATOR_NAMES, DEFAULT_INPUT_TIMEOUT, JOINT_STATE_NAMES,
+                        MISSING_MOTION_POLICIES, NS, STREAM_REASONS, SYNC_POLICIES,
+                        WRENCH_JOINTS, Computed, SetpointStream, accel_input, pose_input,
+                        twist_input, wrench_input)
 
 NODE_NAME = 'inverse_dynamics_node'
 #: Reasons the node itself rejects a setpoint for, beyond the stream's (setpoints.py).
@@ -117,7 +118,7 @@ PARAMETERS = {
         'Plausibility bound on |f_4jz| (N); results beyond it are rejected (force_limit). '
         "0 = the model's actuator.max_force (1000 N in the paper model).", _range(0.0, 1e12)),
     'input_timeout': (
-        0.1, ParameterType.PARAMETER_DOUBLE, False,
+        DEFAULT_INPUT_TIMEOUT, ParameterType.PARAMETER_DOUBLE, False,
         'Largest |pose stamp − input stamp| (s) at which a twist, acceleration or wrench is '
         'still used with a pose (sync_policy latest).', _range(0.0, 1e6)),
     'sync_policy': (

@@ -37,6 +37,8 @@ SYNC_POLICIES = ('latest', 'exact')
 MISSING_MOTION_POLICIES = ('reject', 'zero')
 #: sync_policy exact: at most this many stamps are buffered per input.
 EXACT_BUFFER_LIMIT = 64
+#: The node's default input_timeout (s).
+DEFAULT_INPUT_TIMEOUT = 0.1
 #: Reasons the stream itself rejects a setpoint for (the core adds its own).
 STREAM_REASONS = ('wrong_frame', 'non_finite', 'bad_quaternion', 'stamp_regression',
                   'duplicate_stamp', 'missing_motion', 'stale_motion', 'wrench_frame')
@@ -114,7 +116,7 @@ class SetpointStream:
     """One stream of setpoints through one InverseDynamics (whose warm starts it keeps)."""
 
     def __init__(self, dynamics: InverseDynamics, sync_policy: str = 'latest',
-                 missing_motion: str = 'reject', input_timeout: float = 0.1,
+                 missing_motion: str = 'reject', input_timeout: float = DEFAULT_INPUT_TIMEOUT,
                  base_frame: str = 'base', platform_frame: str = 'platform'):
         self.dynamics = dynamics
         self.base_frame, self.platform_frame = base_frame, platform_frame
