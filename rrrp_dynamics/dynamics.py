@@ -9,11 +9,12 @@ platform (Eq. 20), the Euler equations about O_B of the same bodies, of the plat
 ``exact`` the axial moment balance of L3 alone (spec §5).
 
 A·x = b (Eq. 24) has a fixed sparsity pattern, built once; each setpoint only refills the
-values.  ``gmres`` solves it with scipy's GMRES, warm-started and left-preconditioned with a
-sparse LU of a recent A;
-``direct`` factorises every A.  Both check the true relative residual.  GMRES starts from
-the linear extrapolation of the last two solutions and refactorises its preconditioner when
-it has aged (see ``_gmres``): about one setpoint in twenty on the paper's 1 kHz stream.
+values.  ``gmres`` solves it with GMRES (``gmres`` below: scipy's wrapper costs ~150 µs
+a call, more than the solve), warm-started and left-preconditioned with a sparse LU of a
+recent A; ``direct`` factorises every A; ``block`` eliminates leg by leg.  All check the
+true relative residual.  GMRES starts from the linear extrapolation of the last two
+solutions and refactorises its preconditioner when it has aged (see ``_gmres``): about one
+setpoint in forty on the paper's 1 kHz stream.
 """
 from __future__ import annotations
 
@@ -330,21 +331,18 @@ class InverseDynamics:
     def solve_linear(self, matrix, rhs, motion=None):
         """x of A·x = b with the configured solver: (x, iterations, relative residual).
         ``block`` needs the motion A was assembled from."""
-        b_norm = float(np.linalg.norm(rhs))
+        b_norm = math.sqrt(rhs @ rhs)
         if b_norm == 0.0:
             return np.zeros(self.size), 0, 0.0
         if not math.isfinite(b_norm):
             raise SolverError('the dynamics overflows: an input is too large to be plausible '
                               '(the right-hand side is not finite)')
-        if self.solver == 'direct':
-            x = _factorize(matrix).solve(rhs)
-            iterations = 1
-        elif self.solver == 'block':
-            x = self._block_solve(motion, rhs)
-            iterations = 1
+        if self.solver == 'gmres':
+            x, iterations, residual = self._gmres(matrix, rhs, b_norm)
         else:
-            x, iterations = self._gmres(matrix, rhs, b_norm)
-        residual = float(np.linalg.norm(matrix @ x - rhs)) / b_norm
+            x = (_factorize(matrix).solve(rhs) if self.solver == 'direct'
+                 else self._block_solve(motion, rhs))
+            iterations, residual = 1, _relative_residual(matrix, x, rhs, b_norm)
         if not residual <= self.rtol:
             self._solutions = []
             self._preconditioner = None
@@ -361,36 +359,35 @@ class InverseDynamics:
         return self._solutions[0] if self._solutions else np.zeros(self.size)
 
     def _gmres(self, matrix, rhs, b_norm):
-        """GMRES with the lagged LU preconditioner; the LU is refactorised when GMRES fails,
-        or when it needs more iterations than just after the last refactorisation (the
-        preconditioner has aged) and more than PRECONDITIONER_REFRESH_ITERATIONS."""
+        """GMRES with the lagged LU preconditioner: (x, iterations, relative residual).
+
+        GMRES stops on its error estimate; the true residual is checked too.  The LU is
+        refactorised at this A, and GMRES continued once, when GMRES did not converge or
+        missed the residual, or when it needed more iterations than just after the last
+        refactorisation (the preconditioner has aged) and more than
+        PRECONDITIONER_REFRESH_ITERATIONS."""
         if self._preconditioner is None:
             self._refresh_preconditioner(matrix)
         iterations = 0
         x = self._warm_start()
-        if not np.linalg.norm(matrix @ x - rhs) < b_norm:     # worse than starting from 0
-            x = np.zeros(self.size)
         for _ in range(2):                     # at most one refactorisation and retry
-            counter = _Counter()
-            x, _ = spla.gmres(matrix, rhs, x0=x, rtol=self.rtol * 1e-2, atol=0.0,
-                              M=self._preconditioner, maxiter=1,
-                              restart=_GMRES_MAX_ITERATIONS, callback=counter,
-                              callback_type='pr_norm')
-            iterations += counter.count
-            converged = np.linalg.norm(matrix @ x - rhs) <= self.rtol * 1e-1 * b_norm
+            x, count, converged = gmres(matrix, rhs, x, self._preconditioner.solve,
+                                        self.rtol * 1e-2, _GMRES_MAX_ITERATIONS)
+            iterations += count
+            residual = _relative_residual(matrix, x, rhs, b_norm)
+            good = converged and residual <= self.rtol
             if self._fresh_iterations is None:
-                self._fresh_iterations = counter.count
-            aged = counter.count > max(PRECONDITIONER_REFRESH_ITERATIONS,
-                                       self._fresh_iterations)
-            if converged and not aged:
+                self._fresh_iterations = count
+            aged = count > max(PRECONDITIONER_REFRESH_ITERATIONS, self._fresh_iterations)
+            if good and not aged:
                 break
             self._refresh_preconditioner(matrix)
-            if converged:
+            if good:
                 break
-        return x, iterations
+        return x, iterations, residual
 
     def _refresh_preconditioner(self, matrix):
-        self._preconditioner = _preconditioner(matrix)
+        self._preconditioner = _factorize(matrix)   # M = A⁻¹ of this A (SuperLU's copy)
         self._fresh_iterations = None          # measured on the next solve
 
     def _block_solve(self, motion: LegMotion, rhs):
@@ -478,12 +475,9 @@ class InverseDynamics:
                               f'plausibility bound ±{limit:g} N', 'force_limit')
 
 
-class _Counter:
-    def __init__(self):
-        self.count = 0
-
-    def __call__(self, _):
-        self.count += 1
+def _relative_residual(matrix, x, rhs, b_norm):
+    error = matrix @ x - rhs
+    return math.sqrt(error @ error) / b_norm
 
 
 def _factorize(matrix):
@@ -493,10 +487,60 @@ def _factorize(matrix):
         raise SolverError(f'the Newton–Euler matrix is singular ({err})') from None
 
 
-def _preconditioner(matrix):
-    """M ≈ A⁻¹ from a sparse LU of this A (SuperLU keeps its own copy of the factors)."""
-    lu = _factorize(matrix)
-    return spla.LinearOperator(matrix.shape, matvec=lu.solve, dtype=float)
+def gmres(matrix, rhs, x0, precondition, rtol, max_iterations):
+    """Left-preconditioned GMRES (Saad, *Iterative Methods*, Alg. 9.4), one cycle of at
+    most ``max_iterations``: x = x0 + V·y minimises ‖M(b − A x)‖ over the Krylov space of
+    M·A.  With M ≈ A⁻¹ that preconditioned residual estimates the error x − x*, which is
+    what is asked to be small: the true residual of this badly scaled A (forces next to
+    moments) says less.  Classical Gram–Schmidt with one reorthogonalisation, Givens
+    rotations on the Hessenberg matrix; starts from 0 instead when x0 is worse than that.
+    Returns (x, iterations, converged: ‖M(b − A x)‖ ≤ rtol·‖x‖ by the Arnoldi estimate,
+    ‖x‖ taken as ‖x0‖, or ‖M b‖ from 0)."""
+    b_norm = math.sqrt(rhs @ rhs)
+    residual = rhs - matrix @ x0
+    if not math.sqrt(residual @ residual) < b_norm:          # worse than x0 = 0
+        x0, residual = np.zeros_like(rhs), rhs
+    error = precondition(residual)
+    beta = math.sqrt(error @ error)
+    tolerance = rtol * (math.sqrt(x0 @ x0) or beta)
+    if beta <= tolerance:
+        return x0, 0, True
+    basis = np.empty((max_iterations + 1, len(rhs)))            # V (rows)
+    basis[0] = error / beta
+    triangle = []                                               # columns of R (H = QR)
+    rotations = []                                              # Givens (cos, sin)
+    g = [beta]                                                  # Qᵀ·β e_1
+    k = 0
+    while True:
+        w = precondition(matrix @ basis[k])
+        v = basis[:k + 1]
+        h = v @ w
+        w -= h @ v
+        correction = v @ w                                      # reorthogonalise
+        w -= correction @ v
+        column = (h + correction).tolist()
+        h_next = math.sqrt(w @ w)
+        for i, (c, s) in enumerate(rotations):
+            column[i], column[i + 1] = (c * column[i] + s * column[i + 1],
+                                        -s * column[i] + c * column[i + 1])
+        radius = math.hypot(column[k], h_next)
+        c, s = column[k] / radius, h_next / radius
+        rotations.append((c, s))
+        column[k] = radius
+        g.append(-s * g[k])
+        g[k] *= c
+        triangle.append(column[:k + 1])
+        k += 1
+        converged = abs(g[k]) <= tolerance or h_next == 0.0
+        if converged or k == max_iterations:
+            break
+        basis[k] = w / h_next
+    y = g[:k]                                                   # R y = g: back-substitute
+    for j in range(k - 1, -1, -1):
+        y[j] /= triangle[j][j]
+        for i in range(j):
+            y[i] -= triangle[j][i] * y[j]
+    return x0 + np.array(y) @ basis[:k], k, converged
 
 
 def _euler_term(rotation, principal, omega, omega_dot):

@@ -39,7 +39,9 @@ class LegMotion:
     """Kinematic state of all legs for one platform state (all vectors in B).
 
     Per-frame arrays are indexed [..., leg, frame]; frame i (0..5) is F_(i+1), carried by
-    link L_(i+1) for i < 5 and by the platform for i = 5.
+    link L_(i+1) for i < 5 and by the platform for i = 5.  Body velocities are kept as
+    twists (v, ω) referred to a point fixed in B at this instant — each leg's O_6 — so that
+    a chain of joints is a plain sum of joint twists (Eqs. 9–12 in that form).
     """
 
     q: np.ndarray                 # (6, 6) joint values q1..q6 (rad, q4 in m)
@@ -47,16 +49,53 @@ class LegMotion:
     qdd: np.ndarray               # (6, 6) joint accelerations (paper Eq. 5)
     rotation: np.ndarray          # (6, 6, 3, 3) frames F_1..F_6 (columns X, Y, Z)
     origin: np.ndarray            # (6, 6, 3) O_1..O_6
-    omega: np.ndarray             # (6, 6, 3) angular velocity of the body carrying F_i (Eq. 9)
-    omega_dot: np.ndarray         # (6, 6, 3) its angular acceleration (Eq. 11)
-    velocity: np.ndarray          # (6, 6, 3) velocity of O_i (Eq. 10)
-    acceleration: np.ndarray      # (6, 6, 3) acceleration of O_i (Eq. 12)
+    twist: np.ndarray             # (6, 6, 6) (v at the reference point, ω) of the body of F_i
+    twist_rate: np.ndarray        # (6, 6, 6) its time derivative (v̇ there, ω̇)
+    reference: np.ndarray         # (6, 3) each leg's reference point: O_6 of this instant
     com: np.ndarray               # (6, 5, 3) centre of mass of L1..L5
-    com_velocity: np.ndarray      # (6, 5, 3)
     com_acceleration: np.ndarray  # (6, 5, 3) (Eq. 13)
     ik_iterations: int
     leg_condition: np.ndarray     # (6,) scaled condition number of each leg Jacobian
     platform_condition: float     # scaled condition number of the actuator Jacobian
+
+    @property
+    def omega(self):
+        """(6, 6, 3) angular velocity of the body carrying F_i (Eq. 9)."""
+        return self.twist[..., 3:]
+
+    @property
+    def omega_dot(self):
+        """(6, 6, 3) its angular acceleration (Eq. 11)."""
+        return self.twist_rate[..., 3:]
+
+    def point_velocity(self, points):
+        """Velocity of points (…, 6, k, 3) moving with the bodies of frames 0..k−1."""
+        k = points.shape[-2]
+        lever = points - self.reference[..., None, :]
+        return self.twist[..., :k, :3] + cross(self.omega[..., :k, :], lever)
+
+    def point_acceleration(self, points):
+        """Acceleration of the same points: v̇ + ω̇ × r + ω × v_point (Eqs. 12–13)."""
+        k = points.shape[-2]
+        lever = points - self.reference[..., None, :]
+        velocity = self.twist[..., :k, :3] + cross(self.omega[..., :k, :], lever)
+        return (self.twist_rate[..., :k, :3] + cross(self.omega_dot[..., :k, :], lever)
+                + cross(self.omega[..., :k, :], velocity))
+
+    @property
+    def velocity(self):
+        """(6, 6, 3) velocity of O_i (Eq. 10)."""
+        return self.point_velocity(self.origin)
+
+    @property
+    def acceleration(self):
+        """(6, 6, 3) acceleration of O_i (Eq. 12)."""
+        return self.point_acceleration(self.origin)
+
+    @property
+    def com_velocity(self):
+        """(6, 5, 3) velocity of the centres of mass."""
+        return self.point_velocity(self.com)
 
 
 class LegKinematics:
@@ -253,7 +292,7 @@ class LegKinematics:
             raise KinematicsError(f'platform at a singular configuration (actuator Jacobian '
                                   f'condition number {np.max(platform_condition):.3g})',
                                   'platform_singularity')
-        motion = self._rates(q, rot, org, jac_inv, lever, twist, accel)
+        motion = self._rates(q, rot, org, jac, jac_inv, lever, twist, accel)
         motion.ik_iterations = iterations
         motion.leg_condition = leg_condition
         motion.platform_condition = platform_condition if np.ndim(platform_condition) \
@@ -262,58 +301,36 @@ class LegKinematics:
             self._warm = (q, rot, org, jac_inv)
         return motion
 
-    @staticmethod
-    def _chain_rates(z, segments, rates):
-        """J·rates at every frame (Eqs. 9–10): ω_i = Σ_{k≤i} θ̇_k Z_k, and the linear rate of
-        every origin.  The chain has three links of non-zero length — O_1→O_2 (U_b),
-        O_3→O_4 (the screw, q4) and O_5→O_6 (U_p) — so v_2 = v_3 = ω_1 × r_12,
-        v_4 = v_5 = v_3 + ω_3 × r_34 + ḋ_4 Z_4, v_6 = v_5 + ω_5 × r_56 (v_1 = 0).
-        Returns (Z·rates, angular (..., 6, 6, 3), linear (..., 6, 6, 3), ω × r of the
-        segments)."""
-        u = rates[..., None] * z
-        angular = np.add.accumulate(REVOLUTE * u, axis=-2)
-        swing = cross(angular[..., 0::2, :], segments)              # ω_1, ω_3, ω_5 × r
-        step = swing.copy()
-        step[..., 1, :] += u[..., ACTUATED_JOINT, :]
-        return u, angular, _spread(np.add.accumulate(step, axis=-2)), swing
+    def _rates(self, q, rot, org, jac, jac_inv, lever, twist, accel) -> LegMotion:
+        """Joint rates (Eq. 3) and accelerations (Eq. 5) and every body's twist and its
+        rate (Eqs. 9–12), then the centres of mass (Eq. 13).
 
-    def _rates(self, q, rot, org, jac_inv, lever, twist, accel) -> LegMotion:
-        """Joint rates (Eq. 3) and accelerations (Eq. 5), every origin's velocity and
-        acceleration, every link's angular velocity and acceleration (Eqs. 9–12) and
-        centre-of-mass motion (Eq. 13)."""
+        All twists are referred to the leg's O_6 (fixed in B at this instant); there the
+        joint twists are the columns of the leg Jacobian J, a body's twist is the sum of its
+        joints' (V_i = Σ_{k≤i} J_k q̇_k) and its rate V̇_i = Σ_{k≤i} (J_k q̈_k + V_k ×̂ J_k q̇_k),
+        with the motion cross product (v, ω) ×̂ (u, w) = (ω × u + v × w, ω × w)."""
         v, w_p = twist[..., None, :3], twist[..., None, 3:]
         a, alpha = accel[..., None, :3], accel[..., None, 3:]
-        z = rot[..., 2]
-        segments = org[..., 1::2, :] - org[..., 0::2, :]            # r_12, r_34, r_56
+        columns = np.swapaxes(jac, -1, -2)                        # J_k (..., 6, 6 joints, 6)
         end = np.empty(lever.shape[:-1] + (6,))
-        w_lever = cross(w_p, lever)
-        end[..., :3] = v + w_lever
+        end[..., :3] = v + cross(w_p, lever)                      # velocity of O_Pj
         end[..., 3:] = w_p
-        qd = (jac_inv @ end[..., None])[..., 0]                    # Eq. 3
-        u, omega, vel, swing = self._chain_rates(z, segments, qd)
-        # Bias accelerations (q̈ = 0): ω̇_i = Σ ω_(k−1) × θ̇_k Z_k (Eq. 11); Eq. 12 along the
-        # three segments, with the screw's Coriolis term 2ḋ_4 ω_3 × Z_4.
-        w_rev = REVOLUTE * u
-        alpha_bias = np.add.accumulate(cross(omega - w_rev, w_rev), axis=-2)
-        step = (cross(alpha_bias[..., 0::2, :], segments)
-                + cross(omega[..., 0::2, :], swing))
-        step[..., 1, :] += 2 * cross(omega[..., 2, :], u[..., ACTUATED_JOINT, :])
-        acc_bias = _spread(np.add.accumulate(step, axis=-2))
-        # Eq. 5: q̈ = J⁻¹·((acceleration of O_Pj, α) − J̇·q̇).
-        end[..., :3] = (a + cross(alpha, lever) + cross(w_p, w_lever)
-                        - acc_bias[..., 5, :])
-        end[..., 3:] = alpha - alpha_bias[..., 5, :]
-        qdd = (jac_inv @ end[..., None])[..., 0]
-        _, alpha_q, acc_q, _ = self._chain_rates(z, segments, qdd)
-        omega_dot, acc = alpha_bias + alpha_q, acc_bias + acc_q
-        # Centres of mass of L1..L5 (Eq. 13): c = R·c_local, a_C = a_O + ω̇ × c + ω × (ω × c).
-        c = (rot[..., :5, :, :] @ self._com_local[:, :, None])[..., 0]
-        w5 = omega[..., :5, :]
-        wc = cross(w5, c)
-        com_vel = vel[..., :5, :] + wc
-        com_acc = acc[..., :5, :] + cross(omega_dot[..., :5, :], c) + cross(w5, wc)
-        return LegMotion(q, qd, qdd, rot, org, omega, omega_dot, vel, acc,
-                         org[..., :5, :] + c, com_vel, com_acc, 0, None, 0.0)
+        qd = (jac_inv @ end[..., None])[..., 0]                   # Eq. 3
+        joint_twists = columns * qd[..., None]
+        body_twists = np.add.accumulate(joint_twists, axis=-2)
+        bias = _motion_cross(body_twists, joint_twists)
+        bias_rates = np.add.accumulate(bias, axis=-2)             # V̇ at q̈ = 0
+        # The platform's twist rate at O_6: (a_O6 − ω × v_O6, α) = (a − ω × v + α × r, α).
+        end[..., :3] = (a - cross(w_p, v) + cross(alpha, lever)
+                        - bias_rates[..., 5, :3])
+        end[..., 3:] = alpha - bias_rates[..., 5, 3:]
+        qdd = (jac_inv @ end[..., None])[..., 0]                  # Eq. 5
+        twist_rates = bias_rates + np.add.accumulate(columns * qdd[..., None], axis=-2)
+        com = org[..., :5, :] + (rot[..., :5, :, :] @ self._com_local[:, :, None])[..., 0]
+        motion = LegMotion(q, qd, qdd, rot, org, body_twists, twist_rates, org[..., 5, :],
+                           com, None, 0, None, 0.0)
+        motion.com_acceleration = motion.point_acceleration(com)
+        return motion
 
     @staticmethod
     def _condition(matrix, inverse):
@@ -334,11 +351,9 @@ class LegKinematics:
         return self._condition(j_a, inverse)
 
 
-def _spread(segment_values):
-    """Per-frame values from the cumulative values after the three segments:
-    frames (O_1, O_2, O_3, O_4, O_5, O_6) get (0, s_1, s_1, s_2, s_2, s_3)."""
-    out = np.empty(segment_values.shape[:-2] + (6, 3))
-    out[..., 0, :] = 0.0
-    out[..., 1::2, :] = segment_values
-    out[..., 2::2, :] = segment_values[..., :2, :]
+def _motion_cross(twist, other):
+    """(v, ω) ×̂ (u, w) = (ω × u + v × w, ω × w) over the last axis (6 = linear, angular)."""
+    out = np.empty(np.broadcast_shapes(twist.shape, other.shape))
+    out[..., :3] = cross(twist[..., 3:], other[..., :3]) + cross(twist[..., :3], other[..., 3:])
+    out[..., 3:] = cross(twist[..., 3:], other[..., 3:])
     return out

@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 import reference_dynamics as ref
+from rrrp_dynamics import dynamics as dynamics_module
 from rrrp_dynamics.dynamics import InverseDynamics, JOINT_NUMBERS
 from rrrp_dynamics.errors import InputError, KinematicsError, SolverError
 from rrrp_dynamics.model import default_model_dict, model_from_dict
@@ -366,3 +367,28 @@ def test_batch_refuses_bad_rows():
         dyn.solve_batch(far, q, tw, ac, w)
     with pytest.raises(InputError, match='shape'):
         dyn.solve_batch(p, q, tw[:2], ac, w)
+
+
+def test_gmres_solves_a_general_system_and_reports_failure():
+    """The core's own GMRES on a random nonsymmetric system: without a preconditioner it
+    must reach the exact solution in n iterations; with the exact inverse in one; with too
+    few iterations it must say it did not converge; a wild x0 is replaced by 0."""
+    rng = np.random.default_rng(11)
+    n = 40
+    matrix = rng.normal(size=(n, n)) + 5 * np.eye(n)
+    rhs = rng.normal(size=n)
+    truth = np.linalg.solve(matrix, rhs)
+    identity = lambda v: v                                       # noqa: E731
+    x, iterations, converged = dynamics_module.gmres(matrix, rhs, np.zeros(n), identity,
+                                                     1e-13, n)
+    assert converged and iterations <= n
+    np.testing.assert_allclose(x, truth, rtol=0, atol=1e-11 * np.max(np.abs(truth)))
+    inverse = np.linalg.inv(matrix)
+    x, iterations, converged = dynamics_module.gmres(matrix, rhs, 1e6 * np.ones(n),
+                                                     lambda v: inverse @ v, 1e-13, n)
+    assert converged and iterations == 1
+    np.testing.assert_allclose(x, truth, rtol=0, atol=1e-11 * np.max(np.abs(truth)))
+    x, iterations, converged = dynamics_module.gmres(matrix, rhs, np.zeros(n), identity,
+                                                     1e-13, 3)
+    assert not converged and iterations == 3
+    assert np.linalg.norm(matrix @ x - rhs) < np.linalg.norm(rhs)   # but it did improve

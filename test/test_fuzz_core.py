@@ -223,23 +223,17 @@ def test_wrong_shapes_are_input_errors(shape, which):
 
 # ----- bugs found by the fuzz (these fail until the core is fixed) ----------------------------
 class _GmresCounter:
-    """Counts GMRES inner iterations (callback calls) of the core's scipy GMRES."""
+    """Counts the GMRES iterations of the core's GMRES."""
 
     def __init__(self, monkeypatch):
         self.iterations = 0
-        original = dynamics_module.spla.gmres
+        original = dynamics_module.gmres
 
         def counting(*args, **kwargs):
-            inner = kwargs.get('callback')
-
-            def callback(value):
-                self.iterations += 1
-                if inner is not None:
-                    inner(value)
-            kwargs['callback'] = callback
-            kwargs.setdefault('callback_type', 'pr_norm')
-            return original(*args, **kwargs)
-        monkeypatch.setattr(dynamics_module.spla, 'gmres', counting)
+            x, iterations, converged = original(*args, **kwargs)
+            self.iterations += iterations
+            return x, iterations, converged
+        monkeypatch.setattr(dynamics_module, 'gmres', counting)
 
 
 @pytest.mark.parametrize('name, twist, accel, wrench', [
