@@ -2,7 +2,8 @@
 
     rrrp-dynamics paper --condition 3 [--csv FILE]
     rrrp-dynamics solve --input IN.csv --output OUT.csv [--model FILE] [--gravity GX GY GZ]
-                        [--solver gmres|direct] [--formulation exact|paper]
+                        [--solver gmres|direct|block] [--formulation exact|paper]
+                        [--jobs N]
 
 Errors in the input are reported as ``FILE:LINE: reason`` with exit code 1; nothing
 half-written is left behind (the output is written to a temporary file and renamed at the
@@ -13,9 +14,12 @@ from __future__ import annotations
 import argparse
 import csv
 import math
+import multiprocessing
 import os
+import re
 import sys
 import tempfile
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -73,9 +77,19 @@ def build_parser() -> argparse.ArgumentParser:
     add_model_options(solve)
     solve.add_argument('--gravity', type=float, nargs=3, metavar=('GX', 'GY', 'GZ'),
                        help="gravity in the base frame (default: the model's, (0, 0, -9.8))")
+    solve.add_argument('--jobs', type=_positive_int, default=1,
+                       help='processes that solve parts of the file in parallel (default 1; '
+                            'each part warm-starts on its own)')
     solve.set_defaults(run=run_solve)
     bag.add_commands(sub)
     return parser
+
+
+def _positive_int(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f'must be at least 1, got {value}')
+    return value
 
 
 def add_model_options(parser: argparse.ArgumentParser):
@@ -125,9 +139,26 @@ CHUNK = 256
 
 def run_solve(args) -> int:
     dynamics = make_dynamics(args, args.gravity)
-    rows = list(read_setpoints(args.input))
-    lines = [line for line, _ in rows]
-    table = np.array([values for _, values in rows])
+    table, lines = read_setpoint_table(args.input)
+    jobs = min(args.jobs, math.ceil(len(table) / CHUNK))
+    if jobs > 1:
+        # Contiguous parts, one process each (fork: the dynamics is inherited, not rebuilt);
+        # the first failing part in file order is reported.
+        parts = np.array_split(np.arange(len(table)), jobs)
+        with ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context('fork')) as pool:
+            futures = [pool.submit(solve_table, dynamics, table[rows], lines[rows], args.input)
+                       for rows in parts]
+            forces = np.concatenate([future.result() for future in futures])
+    else:
+        forces = solve_table(dynamics, table, lines, args.input)
+    write_forces_csv(args.output, np.column_stack([table[:, 0], forces]))
+    print(f'{len(table)} setpoints solved, wrote {args.output}')
+    return 0
+
+
+def solve_table(dynamics: InverseDynamics, table, lines, path) -> np.ndarray:
+    """Actuator forces (N, 6) of the rows of a setpoint table, CHUNK rows per solve_batch;
+    InputFileError ``FILE:LINE: reason`` for the first row that fails."""
     forces = np.empty((len(table), 6))
     for start in range(0, len(table), CHUNK):
         chunk = table[start:start + CHUNK]
@@ -142,10 +173,29 @@ def run_solve(args) -> int:
                     forces[start + k] = dynamics.solve(row[1:4], row[4:8], row[8:14],
                                                        row[14:20], row[20:26]).actuator_forces
                 except SetpointError as err:
-                    raise InputFileError(f'{args.input}:{lines[start + k]}: {err}') from None
-    write_forces_csv(args.output, np.column_stack([table[:, 0], forces]))
-    print(f'{len(table)} setpoints solved, wrote {args.output}')
-    return 0
+                    raise InputFileError(f'{path}:{lines[start + k]}: {err}') from None
+    return forces
+
+
+def read_setpoint_table(path: Path):
+    """(table (N, 26), line numbers (N,)) of a setpoint CSV.  A well-formed file (the
+    header, then rows of 26 finite numbers, no blank lines) is parsed by numpy in one go;
+    anything else by ``read_setpoints``, which names the line and the defect."""
+    with open(path, 'rb') as stream:
+        header = stream.readline()
+        blank_lines = re.search(rb'\n[ \t\r]*\n[^\n]', b'\n' + stream.read()) is not None
+    if header.decode('utf-8', 'replace').strip().replace(' ', '') == ','.join(INPUT_COLUMNS) \
+            and not blank_lines:
+        try:
+            table = np.loadtxt(path, delimiter=',', skiprows=1, ndmin=2, encoding='utf-8')
+        except (ValueError, UnicodeDecodeError):
+            table = None
+        if (table is not None and len(table) and table.shape[1] == len(INPUT_COLUMNS)
+                and np.all(np.isfinite(table))):
+            return table, np.arange(2, len(table) + 2)
+    rows = list(read_setpoints(path))
+    return (np.array([values for _, values in rows]),
+            np.array([line for line, _ in rows]))
 
 
 def read_setpoints(path: Path):
@@ -194,10 +244,9 @@ def write_forces_csv(path: Path, rows):
                                          dir=path.parent if str(path.parent) else '.')
     try:
         with os.fdopen(handle, 'w', newline='', encoding='utf-8') as stream:
-            writer = csv.writer(stream, lineterminator='\n')
-            writer.writerow(OUTPUT_COLUMNS)
-            for row in rows:
-                writer.writerow([repr(float(v)) for v in row])
+            stream.write(','.join(OUTPUT_COLUMNS) + '\n')
+            stream.writelines(','.join(map(repr, row)) + '\n'
+                              for row in np.asarray(rows, dtype=float).tolist())
         umask = os.umask(0)
         os.umask(umask)
         os.chmod(temporary, 0o666 & ~umask)          # as open() would (mkstemp makes 0600)

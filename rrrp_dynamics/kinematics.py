@@ -127,6 +127,12 @@ class LegKinematics:
         self._inverse_scale = 1.0 / self._jacobian_scale.T           # D_c⁻¹ J⁻¹ D_r⁻¹
         self._twist_scale = np.array([1.0] * 3 + [1 / length] * 3)
         self._warm = None
+        home_r, home_o = self.forward(model.q_home)
+        try:
+            home_inverse = np.linalg.inv(self.leg_jacobian(home_r, home_o))
+        except np.linalg.LinAlgError:      # a singular home: the first IK step says so
+            home_inverse = None
+        self._home = (model.q_home, home_r, home_o, home_inverse)
 
     def reset(self):
         """Forget the warm start (the next IK starts from q_home)."""
@@ -182,11 +188,14 @@ class LegKinematics:
         """
         target_r, target_o = self._targets(position, rotation)
         batch = np.shape(position)[:-1]
-        if q_start is not None or self._warm is None or batch:
-            q = np.broadcast_to(self.model.q_home if q_start is None else q_start,
-                                batch + (N_LEGS, 6))
+        if q_start is not None:
+            q = np.broadcast_to(q_start, batch + (N_LEGS, 6))
             frames_r, frames_o = self.forward(q)
             jac_inv = None
+        elif self._warm is None or batch:              # q_home, its frames and Jacobian
+            q, frames_r, frames_o, jac_inv = (None if a is None else
+                                              np.broadcast_to(a, batch + a.shape)
+                                              for a in self._home)
         else:
             q, frames_r, frames_o, jac_inv = self._warm
         previous = np.inf

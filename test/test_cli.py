@@ -7,10 +7,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rrrp_dynamics.cli import INPUT_COLUMNS, OUTPUT_COLUMNS
+from rrrp_dynamics.cli import INPUT_COLUMNS, OUTPUT_COLUMNS, read_setpoint_table, read_setpoints
 from rrrp_dynamics.dynamics import InverseDynamics
 from rrrp_dynamics.rotation import matrix_to_quaternion
-from rrrp_dynamics.trajectory import paper_condition
+from rrrp_dynamics.trajectory import SinusoidalMotion, paper_condition
 
 SCRIPT = Path(sys.executable).parent / 'rrrp-dynamics'
 
@@ -154,3 +154,66 @@ def test_output_file_has_the_usual_permissions(tmp_path):
     umask = os.umask(0)
     os.umask(umask)
     assert out.stat().st_mode & 0o777 == 0o666 & ~umask
+
+
+def motion_rows(count, seed=3):
+    motion = SinusoidalMotion.random(np.random.default_rng(seed))
+    rows = []
+    for k in range(count):
+        s = motion.state(k * 1e-3)
+        rows.append([k * 1e-3, *s.position, *matrix_to_quaternion(s.rotation), *s.twist,
+                     *s.accel, 2.0, -1.0, 3.0, 0.1, 0.0, -0.2])
+    return rows
+
+
+def test_the_fast_csv_reader_equals_the_row_parser(tmp_path):
+    """A well-formed file is read by numpy in one go: same values, same line numbers as the
+    row-by-row parser; a blank line sends it to the row parser (line numbers stay right)."""
+    path = write_csv(tmp_path / 'in.csv', paper_rows())
+    table, lines = read_setpoint_table(path)
+    rows = list(read_setpoints(path))
+    np.testing.assert_array_equal(table, [values for _, values in rows])
+    np.testing.assert_array_equal(lines, [line for line, _ in rows])
+    assert list(lines[:3]) == [2, 3, 4]
+    text = path.read_text().splitlines(keepends=True)
+    blank = tmp_path / 'blank.csv'
+    blank.write_text(''.join(text[:4] + ['\r\n'] + text[4:]))
+    table_blank, lines_blank = read_setpoint_table(blank)
+    np.testing.assert_array_equal(table_blank, table)
+    assert list(lines_blank[:5]) == [2, 3, 4, 6, 7]
+
+
+def test_jobs_split_the_file_and_report_the_first_bad_line(tmp_path):
+    rows = motion_rows(700)
+    good = write_csv(tmp_path / 'in.csv', rows)
+    forces = {}
+    for solver in ('gmres', 'block'):
+        for jobs in (1, 2):
+            out = tmp_path / f'{solver}{jobs}.csv'
+            done = run('solve', '--input', good, '--output', out, '--solver', solver,
+                       '--jobs', jobs)
+            assert done.returncode == 0, done.stderr
+            forces[solver, jobs] = read_forces(out)
+    assert forces['block', 1].shape == (700, 7)
+    np.testing.assert_array_equal(forces['block', 2], forces['block', 1])
+    for jobs in (1, 2):
+        np.testing.assert_allclose(forces['gmres', jobs], forces['block', 1], rtol=0,
+                                   atol=1e-9)
+    # Unreachable poses at lines 400 and 650: both in the second of two parts, then one in
+    # each; the first in file order is the one reported.
+    for lines in ((650, 400), (650, 40)):
+        bad = rows
+        for line in lines:
+            bad = _bad(bad, line, 'pz', 0.5)
+        path = write_csv(tmp_path / 'bad.csv', bad)
+        done = run('solve', '--input', path, '--output', tmp_path / 'out.csv', '--jobs', 2)
+        assert done.returncode == 1
+        assert f'bad.csv:{min(lines)}: leg' in done.stderr, done.stderr
+        assert not (tmp_path / 'out.csv').exists()
+
+
+def test_jobs_must_be_positive(tmp_path):
+    done = run('solve', '--input', write_csv(tmp_path / 'in.csv', paper_rows()), '--output',
+               tmp_path / 'out.csv', '--jobs', 0)
+    assert done.returncode == 2
+    assert '--jobs: must be at least 1' in done.stderr
