@@ -147,7 +147,7 @@ class InverseDynamics:
     def reset(self):
         """Forget warm starts: the next setpoint starts IK at q_home and GMRES at x = 0."""
         self.kinematics.reset()
-        self._solutions = []            # the last two solutions x, newest last
+        self._solutions = []            # the last three solutions x, newest last
         self._preconditioner = None
         self._fresh_iterations = None   # GMRES iterations just after the last refresh
 
@@ -348,12 +348,15 @@ class InverseDynamics:
             self._preconditioner = None
             raise SolverError(f'{self.solver} did not reach the relative residual '
                               f'{self.rtol:g} (got {residual:.3g})')
-        self._solutions = [self._solutions[-1], x] if self._solutions else [x]
+        self._solutions = self._solutions[-2:] + [x]
         return x, iterations, residual
 
     def _warm_start(self):
         """x0 for GMRES: the linear extrapolation of the last two solutions (a stream of
         setpoints changes smoothly), else the last solution, else 0."""
+        if len(self._solutions) == 3:
+            oldest, older, last = self._solutions
+            return 3.0 * (last - older) + oldest
         if len(self._solutions) == 2:
             return 2.0 * self._solutions[1] - self._solutions[0]
         return self._solutions[0] if self._solutions else np.zeros(self.size)
