@@ -12,7 +12,7 @@ A·x = b (Eq. 24) has a fixed sparsity pattern, built once; each setpoint only r
 values.  ``gmres`` solves it with GMRES (``gmres`` below: scipy's wrapper costs ~150 µs
 a call, more than the solve), warm-started and left-preconditioned with a sparse LU of a
 recent A; ``direct`` factorises every A; ``block`` eliminates leg by leg.  All check the
-true relative residual.  GMRES starts from the linear extrapolation of the last two
+true relative residual.  GMRES starts from the extrapolation of the last three
 solutions and refactorises its preconditioner when it has aged (see ``_gmres``): about one
 setpoint in forty on the paper's 1 kHz stream.
 """
@@ -352,8 +352,8 @@ class InverseDynamics:
         return x, iterations, residual
 
     def _warm_start(self):
-        """x0 for GMRES: the linear extrapolation of the last two solutions (a stream of
-        setpoints changes smoothly), else the last solution, else 0."""
+        """x0 for GMRES: the quadratic extrapolation of the last three solutions (a stream of
+        setpoints changes smoothly), else the linear one of two, else the last, else 0."""
         if len(self._solutions) == 3:
             oldest, older, last = self._solutions
             return 3.0 * (last - older) + oldest
