@@ -1,12 +1,13 @@
 """Throughput and memory of the offline ``rrrp-dynamics solve`` path.
 
-    python bench/batch.py [--setpoints 100000] [--solvers gmres,direct,block]
+    python bench/batch.py [--setpoints 100000] [--solvers direct,gmres,block] [--jobs 1,2]
 
 Writes a CSV of smooth random motions at 1 kHz (±15 mm, ±10 mm in z, ±5°, 0.2–3 Hz, with
-an external wrench), then for each solver runs the whole process ``rrrp-dynamics solve``
-(start-up, CSV parsing, solving, writing) and prints setpoints per second, peak memory
-(the child's own max RSS), and the largest force difference to ``direct``; then the in-process
-rate of ``InverseDynamics.solve_batch`` alone (no CSV).
+an external wrench), then for each solver and each ``--jobs`` value runs the whole process
+``rrrp-dynamics solve`` (start-up, CSV parsing, solving, writing) and prints setpoints per
+second, peak memory (the max RSS of the largest of its processes: with --jobs N there are
+N + 1), and the largest force difference to ``direct`` with one job; then the in-process
+rate of ``InverseDynamics.solve_batch`` alone (no CSV, one process).
 """
 import argparse
 import csv
@@ -48,10 +49,10 @@ def write_input(path, table):
         writer.writerows([[repr(float(v)) for v in row] for row in table])
 
 
-def run_cli(solver, source, target):
-    """Wall time and the child's own peak RSS (MB) of one ``rrrp-dynamics solve``."""
+def run_cli(solver, jobs, source, target):
+    """Wall time and peak RSS (MB; its largest process) of one ``rrrp-dynamics solve``."""
     argv = [str(SCRIPT), 'solve', '--input', str(source), '--output', str(target),
-            '--solver', solver]
+            '--solver', solver, '--jobs', str(jobs)]
     devnull = os.open(os.devnull, os.O_WRONLY)
     start = time.perf_counter()
     try:
@@ -70,24 +71,28 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     parser.add_argument('--setpoints', type=int, default=100_000)
     parser.add_argument('--solvers', default='direct,gmres,block')
+    parser.add_argument('--jobs', default='1,2', help='--jobs values of solve (default 1,2)')
     args = parser.parse_args()
     solvers = args.solvers.split(',')
+    jobs_values = [int(j) for j in args.jobs.split(',')]
     table = make_table(args.setpoints)
     with tempfile.TemporaryDirectory() as tmp:
         source = Path(tmp) / 'setpoints.csv'
         write_input(source, table)
         print(f'{args.setpoints} setpoints, {source.stat().st_size / 1e6:.0f} MB of CSV')
-        print(f'{"solver":<8} {"whole process":>14} {"setpoints/s":>12} {"peak RSS":>10} '
-              f'{"max |f − f_direct|":>20}')
+        print(f'{"solver":<8} {"jobs":>4} {"whole process":>14} {"setpoints/s":>12} '
+              f'{"peak RSS":>10} {"max |f − f_direct|":>20}')
         outputs = {}
         for solver in solvers:
-            target = Path(tmp) / f'{solver}.csv'
-            elapsed, peak_mb = run_cli(solver, source, target)
-            outputs[solver] = np.loadtxt(target, delimiter=',', skiprows=1)[:, 1:]
-            diff = (np.max(np.abs(outputs[solver] - outputs['direct']))
-                    if 'direct' in outputs else float('nan'))
-            print(f'{solver:<8} {elapsed:12.2f} s {args.setpoints / elapsed:12.0f} '
-                  f'{peak_mb:7.0f} MB {diff:20.1e}')
+            for jobs in jobs_values:
+                target = Path(tmp) / f'{solver}-{jobs}.csv'
+                elapsed, peak_mb = run_cli(solver, jobs, source, target)
+                outputs[solver, jobs] = np.loadtxt(target, delimiter=',', skiprows=1)[:, 1:]
+                reference = outputs.get(('direct', jobs_values[0]))
+                diff = (np.max(np.abs(outputs[solver, jobs] - reference))
+                        if reference is not None else float('nan'))
+                print(f'{solver:<8} {jobs:4d} {elapsed:12.2f} s '
+                      f'{args.setpoints / elapsed:12.0f} {peak_mb:7.0f} MB {diff:20.1e}')
     print(f'\nin-process solve_batch (chunks of {CHUNK}, no CSV), 20000 setpoints:')
     sample = table[:20_000]
     for solver in solvers:
