@@ -315,7 +315,7 @@ class InverseDynamics:
         for rows, per_link in ((slice(0, 72), inertial), (slice(75, 147), moment)):
             bodies = per_link[..., _BODY_LINKS, :]
             bodies[..., 1, :] += per_link[..., 2, :]
-            b[..., rows] = np.swapaxes(bodies, -2, -3).reshape(batch + (72,))
+            b[..., rows] = bodies.swapaxes(-2, -3).reshape(batch + (72,))
         b[..., 72:75] = mp_inertial - force_on                             # Eq. 20
         b[..., 147:150] = (mp_euler + cross(position + c, mp_inertial)
                            - cross(position, force_on) - moment_on)
@@ -470,7 +470,7 @@ class InverseDynamics:
 
     def _check_force_limit(self, actuator):
         limit = self.max_actuator_force
-        if not np.max(np.abs(actuator)) <= limit:
+        if not np.abs(actuator).max() <= limit:
             leg = int(np.argmax(~(np.abs(actuator) <= limit))) % N_LEGS
             value = actuator.reshape(-1, N_LEGS)[:, leg]
             value = value[np.argmax(np.abs(value))]
@@ -548,7 +548,7 @@ def gmres(matrix, rhs, x0, precondition, rtol, max_iterations):
 
 def _euler_term(rotation, principal, omega, omega_dot):
     """I ω̇ + ω × I ω in B, with I = R diag(principal) Rᵀ (= d/dt(I ω), Eq. 14)."""
-    rt = np.swapaxes(rotation, -1, -2)
+    rt = rotation.swapaxes(-1, -2)
     w_local = (rt @ omega[..., None])[..., 0]
     wd_local = (rt @ omega_dot[..., None])[..., 0]
     local = principal * wd_local + cross(w_local, principal * w_local)

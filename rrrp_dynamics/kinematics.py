@@ -158,7 +158,8 @@ class LegKinematics:
         org[1] = org[2] = m.base_points + m.base_offset * rot[0][..., 0]      # a_2 = U_b
         org[3] = org[4] = org[2] + q[..., 3, None] * rot[2][..., 2]           # d_4 = q4
         org[5] = org[4] - m.platform_offset * rot[4][..., 0]                 # a_6 = −U_p
-        return np.moveaxis(rot, 0, -3), np.moveaxis(org, 0, -2)
+        legs_first = tuple(range(1, rot.ndim - 2))              # (..., leg, frame, ...)
+        return rot.transpose(legs_first + (0, -2, -1)), org.transpose(legs_first + (0, -1))
 
     @staticmethod
     def leg_jacobian(rotation, origin):
@@ -166,7 +167,7 @@ class LegKinematics:
         z = rotation[..., 2]
         lever = origin[..., 5:6, :] - origin
         linear = REVOLUTE * cross(z, lever) + (1.0 - REVOLUTE) * z
-        return np.swapaxes(np.concatenate([linear, REVOLUTE * z], axis=-1), -1, -2)
+        return np.concatenate([linear, REVOLUTE * z], axis=-1).swapaxes(-1, -2)
 
     # ----- inverse kinematics ----------------------------------------------------------
     def _targets(self, position, rotation):
@@ -201,7 +202,7 @@ class LegKinematics:
         previous = np.inf
         for iteration in range(IK_MAX_ITERATIONS + 1):
             err = self._pose_error(frames_r, frames_o, target_r, target_o)
-            worst = np.max(np.abs(err))
+            worst = np.abs(err).max()
             if worst <= IK_TOLERANCE:
                 break
             if iteration == IK_MAX_ITERATIONS or not np.isfinite(worst):
@@ -237,8 +238,8 @@ class LegKinematics:
     @staticmethod
     def _pose_error(frames_r, frames_o, target_r, target_o):
         """[position error; rotation error] of frame 6 against P_j, (..., 6, 6), in B."""
-        r_err = target_r @ np.swapaxes(frames_r[..., 5, :, :], -1, -2)   # R_target · R_6ᵀ
-        skew_part = r_err - np.swapaxes(r_err, -1, -2)
+        r_err = target_r @ frames_r[..., 5, :, :].swapaxes(-1, -2)   # R_target · R_6ᵀ
+        skew_part = r_err - r_err.swapaxes(-1, -2)
         err = np.empty(target_o.shape[:-1] + (6,))
         err[..., :3] = target_o - frames_o[..., 5, :]
         err[..., 3:] = 0.5 * skew_part[..., [2, 0, 1], [1, 2, 0]]
@@ -247,7 +248,7 @@ class LegKinematics:
     def _check_branch(self, q):
         """The solution must be the branch continuous with q_home, inside the stroke."""
         offset = (q - self.model.q_home) * REVOLUTE_WEIGHT
-        if np.max(np.abs(offset)) >= np.pi / 2:
+        if np.abs(offset).max() >= np.pi / 2:
             wrapped = (offset + np.pi) % (2 * np.pi) - np.pi
             off_branch = np.any(np.abs(wrapped) >= np.pi / 2, axis=-1).reshape(-1, N_LEGS)
             if np.any(off_branch):
@@ -259,7 +260,7 @@ class LegKinematics:
                     'ik_not_converged', leg + 1)
         low, high = self.model.stroke
         q4 = q[..., ACTUATED_JOINT]
-        if not low <= np.min(q4) or not np.max(q4) <= high:
+        if not low <= q4.min() or not q4.max() <= high:
             outside = ((q4 < low) | (q4 > high)).ravel()
             index = int(np.argmax(outside))
             raise KinematicsError(
@@ -290,14 +291,14 @@ class LegKinematics:
             jac_inv = np.full_like(jac, np.inf)
         leg_condition = self._condition(jac * self._jacobian_scale,
                                         jac_inv * self._inverse_scale)
-        if not np.max(leg_condition) <= SINGULARITY_CONDITION:
+        if not leg_condition.max() <= SINGULARITY_CONDITION:
             index = int(np.argmax(~(leg_condition <= SINGULARITY_CONDITION)))
             raise KinematicsError(f'leg {index % N_LEGS + 1}: at a leg singularity (condition '
                                   f'number {leg_condition.flat[index]:.3g})',
                                   'leg_singularity', index % N_LEGS + 1)
         lever = org[..., 5, :] - position[..., None, :]           # r from O_P to O_Pj
         platform_condition = self._platform_condition(jac_inv, lever)
-        if not np.max(platform_condition) <= SINGULARITY_CONDITION:
+        if not platform_condition.max() <= SINGULARITY_CONDITION:
             raise KinematicsError(f'platform at a singular configuration (actuator Jacobian '
                                   f'condition number {np.max(platform_condition):.3g})',
                                   'platform_singularity')
@@ -320,7 +321,7 @@ class LegKinematics:
         with the motion cross product (v, ω) ×̂ (u, w) = (ω × u + v × w, ω × w)."""
         v, w_p = twist[..., None, :3], twist[..., None, 3:]
         a, alpha = accel[..., None, :3], accel[..., None, 3:]
-        columns = np.swapaxes(jac, -1, -2)                        # J_k (..., 6, 6 joints, 6)
+        columns = jac.swapaxes(-1, -2)                            # J_k (..., 6, 6 joints, 6)
         end = np.empty(lever.shape[:-1] + (6,))
         end[..., :3] = v + cross(w_p, lever)                      # velocity of O_Pj
         end[..., 3:] = w_p

@@ -68,10 +68,10 @@ def quaternion_to_matrix(quaternion, tolerance=QUATERNION_NORM_TOLERANCE):
     q = np.asarray(quaternion, dtype=float)
     if q.shape[-1:] != (4,):
         raise InputError(f'quaternion must have 4 components (x, y, z, w), got {q.shape}')
-    if not np.all(np.isfinite(q)):
+    if not np.isfinite(q).all():
         raise InputError(f'quaternion has a non-finite value: {q.tolist()}', 'non_finite')
     norm = np.sqrt(np.einsum('...i,...i->...', q, q))
-    if not np.max(np.abs(norm - 1.0)) <= tolerance:
+    if not np.abs(norm - 1.0).max() <= tolerance:
         worst = float(norm.flat[np.argmax(np.abs(norm - 1.0))])
         raise InputError(f'quaternion norm is {worst:.9g}, not 1 (tolerance {tolerance:g})',
                          'bad_quaternion')
