@@ -14,7 +14,7 @@ a call, more than the solve), warm-started and left-preconditioned with a sparse
 recent A; ``direct`` factorises every A; ``block`` eliminates leg by leg.  All check the
 true relative residual.  GMRES starts from the extrapolation of the last three
 solutions and refactorises its preconditioner when it has aged (see ``_gmres``): about one
-setpoint in forty on the paper's 1 kHz stream.
+setpoint in sixty on the paper's 1 kHz stream.
 """
 from __future__ import annotations
 
@@ -36,8 +36,11 @@ SOLVERS = ('gmres', 'direct', 'block')
 #: Frame index (0-based) of the joints that carry unknowns: joints 1, 2, 4, 5, 6.
 JOINT_FRAMES = [0, 1, 3, 4, 5]
 JOINT_NUMBERS = (1, 2, 4, 5, 6)
-#: GMRES iterations after which the preconditioner is refactorised at the current A.
-PRECONDITIONER_REFRESH_ITERATIONS = 2
+#: The preconditioner is refactorised at the current A once GMRES has needed this many
+#: iterations beyond the fewest since the last refactorisation, in total: a sparse LU
+#: (~70 µs) costs about three iterations (~20 µs each); on the 1 kHz spiral this keeps
+#: GMRES at one iteration a setpoint with a refactorisation every ~60 setpoints.
+PRECONDITIONER_EXCESS_ITERATIONS = 4
 _GMRES_MAX_ITERATIONS = 60
 _LEG_LINKS = ('L1', 'L2', 'L3', 'L4', 'L5')
 #: The first link of each body of a leg (L2 and L3 form the body L_s, paper Eq. 17).
@@ -149,7 +152,6 @@ class InverseDynamics:
         self.kinematics.reset()
         self._solutions = []            # the last three solutions x, newest last
         self._preconditioner = None
-        self._fresh_iterations = None   # GMRES iterations just after the last refresh
 
     # ----- the sparsity pattern (built once) ------------------------------------------
     def _build_pattern(self):
@@ -365,10 +367,9 @@ class InverseDynamics:
         """GMRES with the lagged LU preconditioner: (x, iterations, relative residual).
 
         GMRES stops on its error estimate; the true residual is checked too.  The LU is
-        refactorised at this A, and GMRES continued once, when GMRES did not converge or
-        missed the residual, or when it needed more iterations than just after the last
-        refactorisation (the preconditioner has aged) and more than
-        PRECONDITIONER_REFRESH_ITERATIONS."""
+        refactorised at this A when GMRES did not converge or missed the residual (and GMRES
+        continued once), or when the preconditioner has aged: when the iterations beyond the
+        fewest since the last refactorisation add up to PRECONDITIONER_EXCESS_ITERATIONS."""
         if self._preconditioner is None:
             self._refresh_preconditioner(matrix)
         iterations = 0
@@ -379,10 +380,9 @@ class InverseDynamics:
             iterations += count
             residual = _relative_residual(matrix, x, rhs, b_norm)
             good = converged and residual <= self.rtol
-            if self._fresh_iterations is None:
-                self._fresh_iterations = count
-            aged = count > max(PRECONDITIONER_REFRESH_ITERATIONS, self._fresh_iterations)
-            if good and not aged:
+            self._fewest_iterations = min(self._fewest_iterations, count)
+            self._excess_iterations += count - self._fewest_iterations
+            if good and self._excess_iterations < PRECONDITIONER_EXCESS_ITERATIONS:
                 break
             self._refresh_preconditioner(matrix)
             if good:
@@ -391,7 +391,8 @@ class InverseDynamics:
 
     def _refresh_preconditioner(self, matrix):
         self._preconditioner = _factorize(matrix)   # M = A⁻¹ of this A (SuperLU's copy)
-        self._fresh_iterations = None          # measured on the next solve
+        self._fewest_iterations = _GMRES_MAX_ITERATIONS
+        self._excess_iterations = 0
 
     def _block_solve(self, motion: LegMotion, rhs):
         """A·x = b by block elimination, vectorised over legs (and setpoints).
