@@ -12,6 +12,7 @@ rate of ``InverseDynamics.solve_batch`` alone (no CSV, one process).
 import argparse
 import csv
 import os
+import subprocess
 import sys
 import tempfile
 import time
@@ -49,22 +50,39 @@ def write_input(path, table):
         writer.writerows([[repr(float(v)) for v in row] for row in table])
 
 
-def run_cli(solver, jobs, source, target):
-    """Wall time and peak RSS (MB; its largest process) of one ``rrrp-dynamics solve``."""
-    argv = [str(SCRIPT), 'solve', '--input', str(source), '--output', str(target),
-            '--solver', solver, '--jobs', str(jobs)]
+#: Runs one command and prints its wall time and max RSS.  It is a small process of its
+#: own because a spawned child is charged with its parent's RSS until it execs (vfork): run
+#: from this script, which holds the table, every child would show ~190 MB.
+RUNNER = """
+import os, sys, time
+for line in sys.stdin:
+    argv = line.rstrip('\\n').split('\\0')
     devnull = os.open(os.devnull, os.O_WRONLY)
     start = time.perf_counter()
-    try:
-        pid = os.posix_spawn(argv[0], argv, os.environ,
-                             file_actions=[(os.POSIX_SPAWN_DUP2, devnull, 1)])
-        _, status, usage = os.wait4(pid, 0)
-    finally:
-        os.close(devnull)
-    elapsed = time.perf_counter() - start
-    if os.waitstatus_to_exitcode(status):
-        raise SystemExit(f'{solver}: rrrp-dynamics solve failed')
-    return elapsed, usage.ru_maxrss / 1024.0         # ru_maxrss is in KiB on Linux
+    pid = os.posix_spawn(argv[0], argv, os.environ,
+                         file_actions=[(os.POSIX_SPAWN_DUP2, devnull, 1)])
+    _, status, usage = os.wait4(pid, 0)
+    os.close(devnull)
+    print(time.perf_counter() - start, os.waitstatus_to_exitcode(status), usage.ru_maxrss,
+          flush=True)
+"""
+
+
+class Runner:
+    def __init__(self):
+        self.process = subprocess.Popen([sys.executable, '-c', RUNNER], stdin=subprocess.PIPE,
+                                        stdout=subprocess.PIPE, text=True)
+
+    def run_cli(self, solver, jobs, source, target):
+        """Wall time and peak RSS (MB; its largest process) of one ``rrrp-dynamics solve``."""
+        argv = [str(SCRIPT), 'solve', '--input', str(source), '--output', str(target),
+                '--solver', solver, '--jobs', str(jobs)]
+        self.process.stdin.write('\0'.join(argv) + '\n')
+        self.process.stdin.flush()
+        elapsed, code, max_rss = self.process.stdout.readline().split()
+        if int(code):
+            raise SystemExit(f'{solver}: rrrp-dynamics solve failed')
+        return float(elapsed), int(max_rss) / 1024.0     # ru_maxrss is in KiB on Linux
 
 
 def main():
@@ -75,6 +93,7 @@ def main():
     args = parser.parse_args()
     solvers = args.solvers.split(',')
     jobs_values = [int(j) for j in args.jobs.split(',')]
+    runner = Runner()                     # before the table: it stays small
     table = make_table(args.setpoints)
     with tempfile.TemporaryDirectory() as tmp:
         source = Path(tmp) / 'setpoints.csv'
@@ -86,7 +105,7 @@ def main():
         for solver in solvers:
             for jobs in jobs_values:
                 target = Path(tmp) / f'{solver}-{jobs}.csv'
-                elapsed, peak_mb = run_cli(solver, jobs, source, target)
+                elapsed, peak_mb = runner.run_cli(solver, jobs, source, target)
                 outputs[solver, jobs] = np.loadtxt(target, delimiter=',', skiprows=1)[:, 1:]
                 reference = outputs.get(('direct', jobs_values[0]))
                 diff = (np.max(np.abs(outputs[solver, jobs] - reference))
