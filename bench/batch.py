@@ -11,7 +11,6 @@ rate of ``InverseDynamics.solve_batch`` alone (no CSV, one process).
 """
 import argparse
 import csv
-import os
 import subprocess
 import sys
 import tempfile
