@@ -392,3 +392,21 @@ def test_gmres_solves_a_general_system_and_reports_failure():
                                                      1e-13, 3)
     assert not converged and iterations == 3
     assert np.linalg.norm(matrix @ x - rhs) < np.linalg.norm(rhs)   # but it did improve
+
+
+def test_gmres_on_a_1khz_stream_needs_about_one_iteration(monkeypatch):
+    """The streaming design: warm starts plus a lagged LU refactorised only when it has aged
+    keep GMRES at ~1 iteration a setpoint on the paper's 1 kHz spiral, refactorising rarely
+    (iteration counts are deterministic: no timing here)."""
+    factorizations = []
+    original = dynamics_module._factorize
+    monkeypatch.setattr(dynamics_module, '_factorize',
+                        lambda matrix: factorizations.append(1) or original(matrix))
+    dyn = InverseDynamics()
+    iterations = []
+    for k in range(600):
+        state = paper_state(k * 1e-3)
+        iterations.append(dyn.solve(state.position, state.rotation, state.twist,
+                                    state.accel).solver_iterations)
+    assert np.mean(iterations[3:]) < 1.3, np.bincount(iterations)
+    assert len(factorizations) <= 20, len(factorizations)
