@@ -264,10 +264,13 @@ class InverseDynamicsNode(Node):
         self._efforts_msg = JointState(name=list(ACTUATOR_NAMES))
         self._states_msg = JointState(name=list(JOINT_STATE_NAMES))
 
-        self.create_subscription(PoseStamped, 'pose_setpoint', self._on_pose, self._qos)
+        # The pose last: the executor runs the ready callbacks of one wait in the order the
+        # subscriptions were created, so a pose that arrives with its twist, accel and
+        # wrench is computed with them.
         self.create_subscription(TwistStamped, 'twist_setpoint', self._on_twist, self._qos)
         self.create_subscription(AccelStamped, 'accel_setpoint', self._on_accel, self._qos)
         self.create_subscription(WrenchStamped, 'external_wrench', self._on_wrench, self._qos)
+        self.create_subscription(PoseStamped, 'pose_setpoint', self._on_pose, self._qos)
         self._diag_period = params['diagnostics_period']
         self.create_timer(self._diag_period, self._publish_diagnostics)
 

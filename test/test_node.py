@@ -30,6 +30,7 @@ rclpy = pytest.importorskip('rclpy')
 import ros_helpers as rh  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticStatus  # noqa: E402
 from rcl_interfaces.msg import ParameterType  # noqa: E402
+from rclpy.duration import Duration  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.parameter_client import AsyncParameterClient  # noqa: E402
 from ros_helpers import SEC, TIMEOUT, wait_until  # noqa: E402
@@ -113,17 +114,27 @@ class SetpointProbe(rh.Probe):
             wait_until(lambda: all(self._received()[f'received.{n}'] >= before[f'received.{n}'] + 1
                                    for n in sent), 'the node to receive the inputs')
 
+    def publish_taken(self, name, msg):
+        """Publish one input; in-process, wait until the node has taken it.  Messages ready
+        in the same executor wait are taken pose last, so without this wait a pose could be
+        taken after inputs published after it."""
+        before = self._received()[f'received.{name}'] if self.target else None
+        self.publish(name, msg)
+        if self.target is not None:
+            wait_until(lambda: self._received()[f'received.{name}'] > before,
+                       f'the node to receive the {name}')
+
     def send(self, sp):
         self.publish_inputs(sp)
-        self.publish('pose', sp.message('pose'))
+        self.publish_taken('pose', sp.message('pose'))
 
     def send_exact(self, sp, order):
         """sync_policy exact: the wrench first (it is not part of the set), then pose,
-        twist and accel in the given order, without waiting in between."""
+        twist and accel in the given order (in-process: arriving in that order)."""
         if sp.wrench is not None:
             self.publish_inputs(sp.replace(twist=None, accel=None))
         for name in order:
-            self.publish(name, sp.message(name))
+            self.publish_taken(name, sp.message(name))
 
     # ----- receiving -------------------------------------------------------------------
     def wait_output(self, stamp, timeout=TIMEOUT):
@@ -156,14 +167,17 @@ class SetpointProbe(rh.Probe):
 class Rig:
     """A node under test in its own namespace and executor, plus its probe."""
 
-    def __init__(self, ctx, namespace, params, joint_wrenches=False):
+    def __init__(self, ctx, namespace, params, joint_wrenches=False, spin=True):
         overrides = [Parameter(name, value=value) for name, value in params.items()]
         self.node = InverseDynamicsNode(context=ctx, namespace=namespace,
                                         parameter_overrides=overrides)
-        self.spinner = rh.Spinner(ctx, self.node)
+        self.spinner = rh.Spinner(ctx, self.node) if spin else None
         self.probe = SetpointProbe(ctx, namespace, self.node, joint_wrenches=joint_wrenches)
         self.probe.wait_connected()
         self.params_client = None
+
+    def start_spinning(self):
+        self.spinner = rh.Spinner(self.node.context, self.node)
 
     def set_parameters(self, **params):
         """Through the node's parameter service; returns the SetParametersResult list."""
@@ -178,7 +192,8 @@ class Rig:
 
     def close(self):
         self.probe.close()
-        self.spinner.stop()
+        if self.spinner is not None:
+            self.spinner.stop()
         self.node.destroy_node()
 
 
@@ -189,9 +204,9 @@ _namespaces = itertools.count()
 def rig(context):
     rigs = []
 
-    def make(joint_wrenches=False, **params):
+    def make(joint_wrenches=False, spin=True, **params):
         params.setdefault('diagnostics_period', 0.1)
-        made = Rig(context, f'/idn{next(_namespaces)}', params, joint_wrenches)
+        made = Rig(context, f'/idn{next(_namespaces)}', params, joint_wrenches, spin)
         rigs.append(made)
         return made
     yield make
@@ -278,6 +293,25 @@ def test_paper_condition_3_matches_the_core(rig):
             # Joint 4's force along its axis is the actuator force.
             assert abs(probe.wrenches[j, 4][k].wrench.force.z - efforts.effort[j - 1]) <= 1e-9
     r.probe.wait_counts(len(setpoints))
+
+
+def test_a_pose_ready_together_with_its_inputs_is_computed_with_them(rig):
+    # All four messages are in the node's queues before it spins, so they are ready in the
+    # same executor wait, whose callbacks run in the order the subscriptions were created.
+    r = rig(spin=False)
+    sp = paper_setpoints(3)[5]
+    for kind in ('twist', 'accel', 'wrench', 'pose'):
+        r.probe.publish(kind, sp.message(kind))
+    for kind, pub in r.probe.pubs.items():
+        assert pub.wait_for_all_acked(Duration(seconds=TIMEOUT)), f'{kind} not acknowledged'
+    r.start_spinning()
+    counts = wait_until(lambda: (c := r.node.counters())['computed'] + c['rejected'] and c,
+                        'the node to decide the setpoint')
+    assert counts['computed'] == 1, {k: n for k, n in counts.items() if n}
+    (expected,) = offline([sp])
+    efforts = r.probe.efforts[r.probe.wait_output(sp.stamp)]
+    assert_close(efforts.velocity, expected.motion.qd[:, 3], what='velocity')
+    assert_close(efforts.effort, expected.actuator_forces, what='effort')
 
 
 def test_platform_frame_wrench_gives_the_same_forces(rig):
