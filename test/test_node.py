@@ -29,16 +29,19 @@ rclpy = pytest.importorskip('rclpy')
 
 import ros_helpers as rh  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticStatus  # noqa: E402
+from geometry_msgs.msg import WrenchStamped  # noqa: E402
 from rcl_interfaces.msg import ParameterType  # noqa: E402
 from rclpy.duration import Duration  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.parameter_client import AsyncParameterClient  # noqa: E402
+from rclpy.serialization import deserialize_message, serialize_message  # noqa: E402
 from ros_helpers import SEC, TIMEOUT, wait_until  # noqa: E402
 
 from rrrp_dynamics.dynamics import JOINT_NUMBERS, InverseDynamics  # noqa: E402
 from rrrp_dynamics.model import default_model_dict  # noqa: E402
 from rrrp_dynamics.node import (ACTUATOR_NAMES, JOINT_STATE_NAMES, NODE_NAME,  # noqa: E402
-                                REJECT_REASONS, InverseDynamicsNode, StartupError)
+                                REJECT_REASONS, InverseDynamicsNode, JointWrenchMessages,
+                                StartupError)
 from rrrp_dynamics.rotation import (matrix_to_quaternion, quaternion_to_matrix,  # noqa: E402
                                     rpy_to_matrix)
 from rrrp_dynamics.trajectory import PAPER_TIMES, paper_condition  # noqa: E402
@@ -312,6 +315,29 @@ def test_a_pose_ready_together_with_its_inputs_is_computed_with_them(rig):
     efforts = r.probe.efforts[r.probe.wait_output(sp.stamp)]
     assert_close(efforts.velocity, expected.motion.qd[:, 3], what='velocity')
     assert_close(efforts.effort, expected.actuator_forces, what='effort')
+
+
+def test_serialized_joint_wrenches_are_the_messages_rclpy_would_serialize():
+    frames = [f'leg{j}_joint{i}' for j in range(1, 7) for i in JOINT_NUMBERS]
+    messages = JointWrenchMessages(frames)
+    rng = np.random.default_rng(3)
+    for stamp in (0, 1_797_202_155_220_568_695, 2**31 * SEC - 1):
+        wrenches = rng.normal(scale=100.0, size=(len(frames), 6))
+        wrenches[0] = [-0.0, 5e-324, 1e300, -1e-300, math.pi, -2.5]
+        serialized = messages.serialized(stamp, wrenches)
+        assert len(serialized) == len(frames)
+        for data, frame, row in zip(serialized, frames, wrenches):
+            msg = WrenchStamped()
+            rh.set_stamp(msg, stamp)
+            msg.header.frame_id = frame
+            f, t = msg.wrench.force, msg.wrench.torque
+            f.x, f.y, f.z, t.x, t.y, t.z = row.tolist()
+            assert data == serialize_message(msg), frame
+            back = deserialize_message(data, WrenchStamped)
+            assert back.header.frame_id == frame and rh.stamp_ns(back.header.stamp) == stamp
+            got = [back.wrench.force.x, back.wrench.force.y, back.wrench.force.z,
+                   back.wrench.torque.x, back.wrench.torque.y, back.wrench.torque.z]
+            assert got == row.tolist(), frame
 
 
 def test_platform_frame_wrench_gives_the_same_forces(rig):
