@@ -633,6 +633,11 @@ def main(args=None) -> int:
             if not rclpy.ok():         # a signal arrived during start-up
                 return 0
             raise
+        # Not rclpy.experimental.EventsExecutor (rclpy 7.1.6), although it took 0.3–0.6 ms
+        # less CPU a setpoint in bench/node_latency.py and runs callbacks in arrival order:
+        # its spin() runs no callback, at 100 % CPU, and ignores SIGINT/SIGTERM; spun with
+        # spin_once it works, but its event queue has no bound: +104 MB of RSS in
+        # test_robust_flood's 30 s flood, where SingleThreadedExecutor grows by 20 kB.
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         executor.spin()
