@@ -195,9 +195,11 @@ def test_jobs_split_the_file_and_report_the_first_bad_line(tmp_path):
             assert done.returncode == 0, done.stderr
             forces[solver, jobs] = read_forces(out)
     assert forces['block', 1].shape == (700, 7)
-    np.testing.assert_array_equal(forces['block', 2], forces['block', 1])
-    for jobs in (1, 2):
-        np.testing.assert_allclose(forces['gmres', jobs], forces['block', 1], rtol=0,
+    # Parts change how rows are grouped into chunks, and with it how many Newton steps a
+    # row's IK takes (a chunk iterates until its worst row converges): not bit-identical.
+    for solver, jobs in (('block', 2), ('gmres', 1), ('gmres', 2)):
+        np.testing.assert_array_equal(forces[solver, jobs][:, 0], forces['block', 1][:, 0])
+        np.testing.assert_allclose(forces[solver, jobs], forces['block', 1], rtol=0,
                                    atol=1e-9)
     # Unreachable poses at lines 400 and 650: both in the second of two parts, then one in
     # each; the first in file order is the one reported.
