@@ -129,8 +129,8 @@ class LegKinematics:
         self._warm = None
         home_r, home_o = self.forward(model.q_home)
         try:
-            home_inverse = np.linalg.inv(self.leg_jacobian(home_r, home_o))
-        except np.linalg.LinAlgError:      # a singular home: the first IK step says so
+            home_inverse = self._inverse_jacobian(home_r, home_o)
+        except KinematicsError:            # a singular home: the first IK step says so
             home_inverse = None
         self._home = (model.q_home, home_r, home_o, home_inverse)
 
