@@ -78,9 +78,8 @@ class LegMotion:
         """Acceleration of the same points: v̇ + ω̇ × r + ω × v_point (Eqs. 12–13)."""
         k = points.shape[-2]
         lever = points - self.reference[..., None, :]
-        velocity = self.twist[..., :k, :3] + cross(self.omega[..., :k, :], lever)
         return (self.twist_rate[..., :k, :3] + cross(self.omega_dot[..., :k, :], lever)
-                + cross(self.omega[..., :k, :], velocity))
+                + cross(self.omega[..., :k, :], self.point_velocity(points)))
 
     @property
     def velocity(self):
