@@ -77,16 +77,17 @@ def quaternion_to_matrix(quaternion, tolerance=QUATERNION_NORM_TOLERANCE):
                          'bad_quaternion')
     q = q / norm[..., None]
     if q.ndim == 1:                     # one quaternion: scalar arithmetic is 5× cheaper
-        x, y, z, w = q.tolist()
-        return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                         [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                         [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
-    x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    m = np.empty(q.shape[:-1] + (3, 3))
-    m[..., 0, 0], m[..., 0, 1], m[..., 0, 2] = 1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)
-    m[..., 1, 0], m[..., 1, 1], m[..., 1, 2] = 2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)
-    m[..., 2, 0], m[..., 2, 1], m[..., 2, 2] = 2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)
-    return m
+        return np.array(_rotation_entries(*q.tolist()))
+    rows = np.array(_rotation_entries(*np.moveaxis(q, -1, 0)))          # (3, 3, ...)
+    return np.ascontiguousarray(np.moveaxis(rows, (0, 1), (-2, -1)))
+
+
+def _rotation_entries(x, y, z, w):
+    """The rows of the rotation matrix of the unit quaternion (x, y, z, w), for numbers or
+    arrays of them."""
+    return [[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]]
 
 
 def matrix_to_quaternion(rotation):
