@@ -40,13 +40,13 @@ reasons (``ik_not_converged``, ``stroke_limit``, ``leg_singularity``, ``platform
 and zero or one velocity and acceleration); an undecodable message is
 ``malformed_message``.  See doc/node.md for the full contract.
 
-Beside the tools: imports rclpy and the core (``errors``, ``model``, ``kinematics``,
-``dynamics``, ``setpoints``, ``cdr``), never the command line or the bag tools.
+Beside the tools: imports rclpy, its executor (``executor``) and the core (``errors``,
+``model``, ``kinematics``, ``dynamics``, ``setpoints``, ``cdr``), never the command line or
+the bag tools.
 """
 from __future__ import annotations
 
 import contextlib
-import inspect
 import math
 import re
 import signal
@@ -62,7 +62,7 @@ from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescr
 import rclpy
 from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.utilities import remove_ros_args
@@ -73,6 +73,7 @@ from trajectory_msgs.msg import JointTrajectory, MultiDOFJointTrajectory
 from . import cdr
 from .dynamics import FORMULATIONS, InverseDynamics, SOLVERS, warm_up
 from .errors import ModelError
+from .executor import SetpointExecutor
 from .kinematics import ACTUATED_JOINT, SINGULARITY_CONDITION
 from .model import default_model, load_model, N_LEGS
 from .setpoints import (ACTUATOR_NAMES, Computed, DEFAULT_INPUT_TIMEOUT,
@@ -728,61 +729,6 @@ class InverseDynamicsNode(Node):
         return (f'on: k = {self._drive.ratio:.6g} rad/m, motor currents '
                 f'{"on" if self._drive.torque_constant is not None else "off"}, '
                 f'max_motor_torque {"off" if bound is None else format(bound, "g") + " N·m"}')
-
-
-# ----- executor ------------------------------------------------------------------------------
-# rclpy's SingleThreadedExecutor wraps every ready callback in a Task: a coroutine around
-# rclpy's own, an entry in the executor's task list that the next wait copies and filters
-# twice, two triggers of the executor's guard condition, done callbacks.  That serves callbacks
-# that suspend (coroutines) or run in other threads; a plain function callback of a
-# subscription does neither.  SetpointExecutor runs such a callback in place, in the same
-# order, with the same callback-group bookkeeping, and hands everything else (timers,
-# services, event handlers, guard conditions, clients, coroutine callbacks) to rclpy's own
-# Task path (doc/performance.md: what it saves).
-class _PlainSubscriptionHandler:
-    """Take one message and run a subscription's plain (non-coroutine) callback, in place."""
-
-    __slots__ = ('_executor', '_subscription')
-
-    def __init__(self, executor, subscription):
-        self._executor = executor
-        self._subscription = subscription
-
-    def __call__(self):
-        executor, subscription = self._executor, self._subscription
-        if executor._is_shutdown:
-            return
-        group = subscription.callback_group
-        if not group.beginning_execution(subscription):
-            return
-        try:
-            with executor._work_tracker:
-                execute = executor._take_subscription(subscription)
-                if execute is not None:
-                    # A plain callback runs to its end in the first step of rclpy's coroutine.
-                    try:
-                        execute().send(None)
-                    except StopIteration:
-                        pass
-        finally:
-            group.ending_execution(subscription)
-
-    # What SingleThreadedExecutor asks of a handler after running it (a Task's interface).
-    def exception(self):
-        return None
-
-    def result(self):
-        return None
-
-
-class SetpointExecutor(SingleThreadedExecutor):
-    """A SingleThreadedExecutor that runs plain subscription callbacks without a Task."""
-
-    def _make_handler(self, entity, node, take_from_wait_list):
-        if (take_from_wait_list == self._take_subscription
-                and not inspect.iscoroutinefunction(entity.callback)):
-            return _PlainSubscriptionHandler(self, entity)
-        return super()._make_handler(entity, node, take_from_wait_list)
 
 
 # ----- executable ----------------------------------------------------------------------------

@@ -31,7 +31,7 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
-from rrrp_dynamics.node import SetpointExecutor
+from rrrp_dynamics.executor import SetpointExecutor
 from rrrp_dynamics.setpoints import stamp_ns  # noqa: F401  (the package's, re-exported)
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray

@@ -2,8 +2,9 @@
 The imports of the package run one way, down (doc/layout.md).
 
 cli on top (nothing imports it); the tools below it; the I/O (csv_io, rosbag_io) below
-them; the ROS-free core at the bottom; node beside the tools, on the core only.  rclpy is
-imported at module level by node only (live_replay imports it when a replay starts).  A
+them; the ROS-free core at the bottom; node beside the tools, on the core and its executor
+only.  rclpy is imported at module level by node and executor only (live_replay imports it
+when a replay starts); executor imports nothing of the package.  A
 module this test does not know (a new core module) counts as core.
 """
 from __future__ import annotations
@@ -18,10 +19,10 @@ PACKAGE = Path(__file__).resolve().parent.parent / 'rrrp_dynamics'
 #: or the modules of its own layer named in SAME_LAYER (core modules import each other).
 LAYERS = {'csv_io': 1, 'rosbag_io': 1,
           'solve': 2, 'input_bags': 2, 'replay': 2, 'live_replay': 2, 'compare': 2,
-          'plot': 2, 'demo': 2, 'node': 2,
+          'plot': 2, 'demo': 2, 'node': 2, 'executor': 2,
           'cli': 3}
 SAME_LAYER = {'live_replay': {'replay'}, 'demo': {'input_bags', 'replay', 'live_replay', 'plot'},
-              'rosbag_io': set(), 'csv_io': set()}
+              'node': {'executor'}, 'rosbag_io': set(), 'csv_io': set()}
 ROS_PACKAGES = {'rclpy', 'rcl_interfaces', 'std_msgs', 'geometry_msgs', 'sensor_msgs',
                 'diagnostic_msgs', 'builtin_interfaces', 'trajectory_msgs'}
 
@@ -61,6 +62,7 @@ def test_imports_run_down():
             assert below or beside, f'{module} (layer {layer}) imports {other} ' \
                                     f'(layer {LAYERS.get(other, 0)})'
     assert not ({'cli', 'rosbag_io', 'replay', 'live_replay'} & modules['node'][0])
+    assert modules['executor'][0] <= {'__init__'}
 
 
 def test_no_import_circle():
@@ -81,10 +83,11 @@ def test_no_import_circle():
         visit(module)
 
 
-def test_only_the_node_imports_ros_at_module_level():
+def test_only_the_node_and_its_executor_import_ros_at_module_level():
     for path in PACKAGE.glob('*.py'):
         _, ros = imports(path)
-        assert path.stem == 'node' or not ros, f'{path.name} imports {sorted(ros)}'
+        assert path.stem in ('node', 'executor') or not ros, \
+            f'{path.name} imports {sorted(ros)}'
 
 
 def test_the_package_and_the_offline_tools_load_no_ros():

@@ -1,0 +1,237 @@
+"""
+The node's executor: rclpy's SingleThreadedExecutor with one wait set kept between waits.
+
+rclpy's executor rebuilds its wait set in Python for every wait: it gathers every entity of
+every node, filters them, enters each handle, sums NumberOfEntities, creates a new rcl wait
+set, adds every entity and then looks every entity up in the ready lists, in a generator
+(doc/performance.md: 150–300 µs of the node's CPU a setpoint, more than the core).
+SetpointExecutor gathers the entities once, when they change (``wake``, ``add_node``,
+``remove_node``: rclpy's nodes call ``wake`` whenever they create or destroy one), keeps
+one rcl wait set of their size and, for each wait, only clears and refills it.  Ready
+entities are executed one per ``spin_once``, in rclpy's order (waitables, then per node
+timers, subscriptions, guard conditions, clients, services).  A plain (non-coroutine)
+subscription callback runs in place; everything else through rclpy's own handler (a Task,
+``Executor._make_handler``).  ``spin_until_future_complete``, and any call while a Task is
+pending (a coroutine callback waiting on a future), go to rclpy's own path.
+
+Below rclpy's public API, in this module only: the rcl wait set
+(``rclpy.impl.implementation_singleton.rclpy_implementation.WaitSet``, as
+``rclpy.wait_for_message`` and ``Waitable.add_to_wait_set`` use it) and the executor's
+protected members a custom executor shares with rclpy's (``_make_handler``, ``_take_*``,
+``_tasks``, ``_guard``, ``_sigint_gc``, ``_work_tracker``, ``_is_shutdown``).  Checked
+against rclpy 7.1.6 (Jazzy) by test/test_executor.py.
+"""
+from __future__ import annotations
+
+from collections import deque
+import inspect
+import time
+
+from rclpy.exceptions import InvalidHandle
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor, TimeoutObject
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.utilities import timeout_sec_to_nsec
+
+# The kinds of ready work, in the order rclpy's executor runs one wait's ready entities.
+_WAITABLE, _TIMER, _PLAIN_SUBSCRIPTION, _SUBSCRIPTION, _GUARD, _CLIENT, _SERVICE = range(7)
+
+
+class _Entities:
+    """The entities of an executor's nodes, their handles and the wait set they fit in."""
+
+    def __init__(self, executor, changes):
+        self.changes = changes        # the executor's count of changes when gathered
+        context = executor.context
+        nodes = executor.get_nodes()
+        self.waitables = [(w, node) for node in nodes for w in node.waitables]
+        # (kind, ready-list name, entity, node, handle pointer), in the order rclpy runs one
+        # wait's ready entities: node by node, timers, subscriptions, guard conditions,
+        # clients, services (the waitables before all of them).
+        self.lookup = []
+        for node in nodes:
+            for kind, name, group in ((_TIMER, 'timer', node.timers),
+                                      (_SUBSCRIPTION, 'subscription', node.subscriptions),
+                                      (_GUARD, 'guard_condition', node.guards),
+                                      (_CLIENT, 'client', node.clients),
+                                      (_SERVICE, 'service', node.services)):
+                for entity in group:
+                    what = (_PLAIN_SUBSCRIPTION
+                            if kind == _SUBSCRIPTION and _plain(entity.callback) else kind)
+                    self.lookup.append((what, name, entity, node, entity.handle.pointer))
+        self.kinds = sorted({name for _, name, _, _, _ in self.lookup})
+        self.node_guards = [entity for kind, _, entity, _, _ in self.lookup if kind == _GUARD]
+        handles = [(name, entity.handle) for _, name, entity, _, _ in self.lookup]
+        handles += [('guard_condition', executor._guard.handle),
+                    ('guard_condition', executor._sigint_gc.handle)]
+        # What each wait enters (marks in use, so that no other thread destroys it during
+        # the wait) and leaves: every handle, the waitables, the context.
+        self.in_use = [h for _, h in handles] + [w for w, _ in self.waitables] + [context.handle]
+
+        counts = dict.fromkeys(_WAIT_SET_SIZES, 0)
+        for name, _ in handles:
+            counts[name] += 1
+        for waitable, _ in self.waitables:
+            n = waitable.get_num_entities()
+            for name, attribute in _WAIT_SET_SIZES.items():
+                counts[name] += getattr(n, attribute)
+        with context.handle:
+            self.wait_set = _rclpy.WaitSet(*counts.values(), context.handle)
+        self.adders = [(getattr(self.wait_set, f'add_{name}'), handle)
+                       for name, handle in handles]
+
+
+#: The rcl wait set's sizes, in the order of its constructor: entity kind → NumberOfEntities.
+_WAIT_SET_SIZES = {'subscription': 'num_subscriptions',
+                   'guard_condition': 'num_guard_conditions', 'timer': 'num_timers',
+                   'client': 'num_clients', 'service': 'num_services', 'event': 'num_events'}
+
+
+def _never() -> bool:
+    return False
+
+
+def _plain(callback) -> bool:
+    return not inspect.iscoroutinefunction(callback)
+
+
+class SetpointExecutor(SingleThreadedExecutor):
+    """A SingleThreadedExecutor that keeps its wait set and runs plain callbacks in place."""
+
+    def __init__(self, *, context=None):
+        # Entities are gathered again before a wait when their count of changes is not the
+        # executor's: wake() (from any thread) counts one before it wakes the wait.
+        self._changes = 0
+        self._entities = None
+        self._ready = deque()         # (kind, entity, node) ready in the last wait, not yet run
+        super().__init__(context=context)
+
+    # ----- what makes the entities be gathered again -------------------------------------
+    def wake(self) -> None:
+        self._changes += 1
+        super().wake()
+
+    def add_node(self, node) -> bool:
+        self._changes += 1
+        return super().add_node(node)
+
+    def remove_node(self, node) -> None:
+        self._changes += 1
+        super().remove_node(node)
+
+    # ----- spinning ----------------------------------------------------------------------
+    def _spin_once_impl(self, timeout_sec=None, wait_condition=None):
+        if wait_condition is not None or isinstance(timeout_sec, TimeoutObject) or self._tasks:
+            # rclpy's own path: spin_until_future_complete, or a Task to resume.
+            self._ready.clear()
+            # One condition object for every call: rclpy goes on with its generator of ready
+            # work only while it is called with the same arguments.
+            super()._spin_once_impl(timeout_sec, wait_condition or _never)
+            return
+        self._cb_iter = None          # what rclpy's path left is seen again by the next wait
+        if not self._ready:
+            self._wait_for_work(timeout_sec_to_nsec(timeout_sec))
+        if self._ready and not self._is_shutdown:
+            self._execute(*self._ready.popleft())
+
+    def _wait_for_work(self, timeout_nsec):
+        """Wait until some entity is ready or the timeout (ns; < 0: none) has passed."""
+        deadline = None if timeout_nsec < 0 else time.monotonic_ns() + timeout_nsec
+        while not (self._ready or self._tasks or self._is_shutdown):   # a Task: rclpy's path
+            left = -1 if deadline is None else max(0, deadline - time.monotonic_ns())
+            self._wait(left)
+            if not self._context.ok():
+                raise ExternalShutdownException()
+            if deadline is not None and time.monotonic_ns() >= deadline:
+                return
+
+    def _wait(self, timeout_nsec):
+        entered, in_use = 0, ()
+        if self._is_shutdown:
+            return
+        try:
+            entities, changes = self._entities, self._changes
+            if entities is None or entities.changes != changes:
+                # Counted before gathering: a change while gathering gathers again next wait.
+                entities = self._entities = _Entities(self, changes)
+            for gc in entities.node_guards:      # triggered before, not run yet: again
+                if gc._executor_triggered:
+                    gc.trigger()
+            in_use = entities.in_use
+            for item in in_use:
+                item.__enter__()
+                entered += 1
+            wait_set = entities.wait_set
+            wait_set.clear_entities()
+            for add, handle in entities.adders:
+                add(handle)
+            for waitable, _ in entities.waitables:
+                waitable.add_to_wait_set(wait_set)
+            wait_set.wait(timeout_nsec)
+            if self._is_shutdown or not self._context.ok():
+                return
+            self._collect_ready(entities, wait_set)
+        except InvalidHandle:      # destroyed by another thread since gathered: again
+            self._entities = None
+        finally:
+            for item in in_use[:entered]:
+                item.__exit__(None, None, None)
+
+    def _collect_ready(self, entities, wait_set):
+        """Queue the ready entities of the last wait, in rclpy's order."""
+        ready = self._ready
+        for waitable, node in entities.waitables:
+            if waitable.is_ready(wait_set):
+                ready.append((_WAITABLE, waitable, node))
+        pointers = {name: wait_set.get_ready_entities(name) for name in entities.kinds}
+        for kind, name, entity, node, pointer in entities.lookup:
+            if pointer in pointers[name]:
+                if kind == _GUARD:
+                    entity._executor_triggered = True    # the wait took its trigger
+                ready.append((kind, entity, node))
+
+    def _execute(self, kind, entity, node):
+        if kind == _PLAIN_SUBSCRIPTION:
+            self._run_plain_subscription(entity)
+            return
+        take = {_WAITABLE: self._take_waitable, _TIMER: self._take_timer,
+                _SUBSCRIPTION: self._take_subscription, _GUARD: self._take_guard_condition,
+                _CLIENT: self._take_client, _SERVICE: self._take_service}[kind]
+        if kind == _TIMER and not _timer_ready(entity):
+            return
+        if kind == _GUARD and not entity._executor_triggered:
+            return
+        if not entity.callback_group.can_execute(entity):
+            return
+        handler = self._make_handler(entity, node, take)
+        handler()
+        if handler.done():
+            with self._tasks_lock:
+                self._tasks = [t for t in self._tasks if t[0] is not handler]
+        if handler.exception() is not None:
+            raise handler.exception()
+        handler.result()
+
+    def _run_plain_subscription(self, subscription):
+        """Take one message and run a plain subscription callback to its end, in place."""
+        group = subscription.callback_group
+        if not group.beginning_execution(subscription):
+            return
+        try:
+            with self._work_tracker:
+                execute = self._take_subscription(subscription)
+                if execute is not None:
+                    # A plain callback runs to its end in the first step of rclpy's coroutine.
+                    try:
+                        execute().send(None)
+                    except StopIteration:
+                        pass
+        finally:
+            group.ending_execution(subscription)
+
+
+def _timer_ready(timer) -> bool:
+    try:
+        with timer.handle:
+            return timer.handle.is_timer_ready()
+    except Exception:   # noqa: BLE001 — InvalidHandle: destroyed since the wait
+        return False
