@@ -402,7 +402,8 @@ class SetpointStream:
             dyn = self.dynamics
             self.trajectory_dynamics = InverseDynamics(
                 dyn.model, formulation=dyn.formulation, solver=dyn.solver, rtol=dyn.rtol,
-                gravity=dyn.gravity, max_actuator_force=dyn.max_actuator_force)
+                gravity=dyn.gravity, max_actuator_force=dyn.max_actuator_force,
+                max_motor_torque=dyn.max_motor_torque)
         self.trajectory_dynamics.rtol = self.dynamics.rtol
         self.trajectory_dynamics.reset()
         return self.trajectory_dynamics

@@ -26,7 +26,7 @@ from rrrp_dynamics.trajectory import PAPER_TIMES  # noqa: E402
 import ros_helpers as rh  # noqa: E402, I100
 from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import Float64MultiArray  # noqa: E402
-from test_node import offline, paper_setpoints, Rig, Setpoint  # noqa: E402
+from test_node import _trajectory_msg, offline, paper_setpoints, Rig, Setpoint  # noqa: E402, I100
 
 DOMAIN_ID = rh.module_domain(47)
 REPO = Path(__file__).resolve().parents[1]
@@ -102,6 +102,29 @@ def test_torque_limit_rejects_and_counts(rig):
     assert f'max_motor_torque {bound:g} N·m' in values['drive']
     made.probe.wait(lambda: len(motor) == 2, 'two motor outputs')
     assert [rh.stamp_ns(m.header.stamp) for m in motor] == [1 * rh.SEC, 3 * rh.SEC]
+
+
+def test_a_trajectory_point_beyond_the_torque_bound_rejects_the_trajectory(rig):
+    """max_motor_torque holds for trajectory points too: the first point beyond it is named."""
+    model = load_model(EXAMPLE)
+    at_rest = InverseDynamics(model).solve(HOME, np.eye(3), np.zeros(6), np.zeros(6))
+    bound = 1.5 * float(np.max(np.abs(at_rest.motor_torques)))
+    heave = (0.0, 0.0, 30.0, 0.0, 0.0, 0.0)            # 30 m/s² up at points 4 and 6
+    setpoints = [Setpoint(stamp=(k + 1) * rh.SEC // 100, accel=heave if k in (4, 6) else
+                          (0.0,) * 6) for k in range(8)]
+    torques = [np.max(np.abs(r.motor_torques)) for r in offline(setpoints, model=model)]
+    assert [t > bound for t in torques] == [k in (4, 6) for k in range(8)]   # the premise
+    made = rig(model_file=str(EXAMPLE), max_motor_torque=bound)
+    made.probe.send_setpoint(setpoints[0], _trajectory_msg(setpoints))
+    within = setpoints[:4]
+    made.probe.send_setpoint(within[0], _trajectory_msg(within, stamp=within[0].stamp + 1))
+    made.probe.wait(lambda: made.probe.trajectories, 'the trajectory within the bound')
+    assert len(made.probe.trajectories) == 1 and len(made.probe.trajectories[0].points) == 4
+    _, _, values = made.probe.wait_diagnostics(
+        lambda lv, msg, vals: vals['trajectory_computed'] == '1', 'the trajectory counters')
+    assert values['trajectory_rejected.torque_limit'] == '1'
+    assert values['trajectory_last_error'].startswith('torque_limit: '), values
+    assert 'point 4:' in values['trajectory_last_error'], values['trajectory_last_error']
 
 
 def test_without_a_drive_there_is_no_motor_topic(rig):
