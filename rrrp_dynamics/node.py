@@ -478,13 +478,14 @@ class InverseDynamicsNode(Node):
             self._currents_msg = cdr.float64_multi_array('leg', N_LEGS)
 
     def _publish_motor(self, stamp_ns, motor):
-        message = self._motor_msg
-        fields = message.arrays
-        fields['position'][:] = motor.angle
-        fields['velocity'][:] = motor.velocity
-        fields['effort'][:] = motor.torque
-        self._pub_motor.publish(message.serialized(stamp_ns))
-        if self._pub_currents is not None:
+        if self._pub_motor.get_subscription_count():
+            message = self._motor_msg
+            fields = message.arrays
+            fields['position'][:] = motor.angle
+            fields['velocity'][:] = motor.velocity
+            fields['effort'][:] = motor.torque
+            self._pub_motor.publish(message.serialized(stamp_ns))
+        if self._pub_currents is not None and self._pub_currents.get_subscription_count():
             self._currents_msg.arrays['data'][:] = motor.current
             self._pub_currents.publish(self._currents_msg.serialized())
 
@@ -607,27 +608,35 @@ class InverseDynamicsNode(Node):
         st.last_computed_clock = now
 
     def _publish(self, stamp_ns, result, wrenches):
+        # An output without a subscriber is not written (≈ 12 µs of DDS each, doc/node.md).
         forces, motion = result.actuator_forces, result.motion
-        message = self._forces_msg
-        message.arrays['data'][:] = forces
-        self._pub_forces.publish(message.serialized())
-        message = self._efforts_msg
-        fields = message.arrays
-        fields['position'][:] = motion.q[:, ACTUATED_JOINT]
-        fields['velocity'][:] = motion.qd[:, ACTUATED_JOINT]
-        fields['effort'][:] = forces
-        self._pub_efforts.publish(message.serialized(stamp_ns))
+        if self._pub_forces.get_subscription_count():
+            message = self._forces_msg
+            message.arrays['data'][:] = forces
+            self._pub_forces.publish(message.serialized())
+        if self._pub_efforts.get_subscription_count():
+            message = self._efforts_msg
+            fields = message.arrays
+            fields['position'][:] = motion.q[:, ACTUATED_JOINT]
+            fields['velocity'][:] = motion.qd[:, ACTUATED_JOINT]
+            fields['effort'][:] = forces
+            self._pub_efforts.publish(message.serialized(stamp_ns))
         if self._pub_motor is not None:
             self._publish_motor(stamp_ns, result.motor)
-        if self._publish_states and self._pub_states is not None:
+        if (self._publish_states and self._pub_states is not None
+                and self._pub_states.get_subscription_count()):
             message = self._states_msg
             message.arrays['position'][:] = motion.q.ravel()
             message.arrays['velocity'][:] = motion.qd.ravel()
             self._pub_states.publish(message.serialized(stamp_ns))
         if wrenches:
-            messages = self._wrench_msgs.serialized(stamp_ns, result.joint_wrenches.reshape(-1, 6))
-            for pub, data in zip(self._wrench_pubs, messages):
-                pub.publish(data)
+            matched = [pub.get_subscription_count() for pub in self._wrench_pubs]
+            if any(matched):
+                messages = self._wrench_msgs.serialized(stamp_ns,
+                                                        result.joint_wrenches.reshape(-1, 6))
+                for pub, data, subscribed in zip(self._wrench_pubs, messages, matched):
+                    if subscribed:
+                        pub.publish(data)
 
     def _reject(self, reason, message):
         st = self._stats
