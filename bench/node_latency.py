@@ -14,7 +14,10 @@ more processes of this script talk to it:
             by a sleep + busy-wait hybrid on CLOCK_MONOTONIC (timer slack 1 ns), and
             records the time just before each pose publish() call;
   receiver  subscribes actuator_efforts (records the receive time per stamp) and
-            /diagnostics.
+            /diagnostics;
+  sink      with the joint wrenches on (``+jw``): subscribes the 30
+            joint_wrenches/leg<j>/joint<i> topics (raw, counted; its count is in its log),
+            since the node writes an output only when it has a subscriber.
 
 Both clocks are CLOCK_MONOTONIC (system-wide), so the script joins the two records by
 stamp after the run: latency = actuator_efforts received − pose_setpoint publish() called.
@@ -520,6 +523,40 @@ def run_receiver(args) -> int:
     return 0
 
 
+# ----- joint-wrench sink ----------------------------------------------------------------------
+def run_wrench_sink(args) -> int:
+    import rclpy
+    from geometry_msgs.msg import WrenchStamped
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.signals import SignalHandlerOptions
+    from rrrp_dynamics.setpoints import WRENCH_JOINTS
+
+    stop = []
+    signal.signal(signal.SIGINT, lambda *_: stop.append(1))
+    signal.signal(signal.SIGTERM, lambda *_: stop.append(1))
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+    node = rclpy.create_node('node_latency_wrench_sink', namespace=args.ns)
+    received = [0]
+
+    def on_wrench(data):
+        received[0] += 1
+    for j, i in WRENCH_JOINTS:
+        node.create_subscription(WrenchStamped, f'joint_wrenches/leg{j}/joint{i}', on_wrench,
+                                 _qos(1000), raw=True)
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    _say('READY')
+    try:
+        while not stop:
+            executor.spin_once(timeout_sec=0.05)
+    finally:
+        _say(f'joint wrench messages received: {received[0]}')
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
 # ----- the node, instrumented ----------------------------------------------------------------
 def run_profiled_node(args, ros_args) -> int:
     """
@@ -706,7 +743,7 @@ def run_case(args, workdir: Path, case: Case) -> dict:
               '--form', case.form, '--points', str(args.trajectory_points),
               '--wrench-every', str(args.wrench_every)]
     profile_path = workdir / f'{tag}.profile.json' if args.profile else None
-    node = receiver = sender = None
+    node = receiver = sender = sink = None
     samples = {}
     rss_peak = [0]
     try:
@@ -714,6 +751,10 @@ def run_case(args, workdir: Path, case: Case) -> dict:
                      workdir / f'{tag}.node.log', stdout=False)
         receiver = Child(me + ['--role', 'receiver', '--out', str(workdir / f'{tag}.recv.npz'),
                                *common], env, workdir / f'{tag}.receiver.log')
+        if joint_wrenches:
+            sink = Child(me + ['--role', 'sink', *common], env, workdir / f'{tag}.sink.log')
+            if not sink.wait_event('READY', STARTUP_TIMEOUT, also=node):
+                raise RuntimeError(f'{tag}: the wrench sink did not come up')
         if not receiver.wait_event('READY', STARTUP_TIMEOUT, also=node):
             raise RuntimeError(f'{tag}: the node did not come up (logs: {workdir}/{tag}.*.log)')
         sender = Child(me + ['--role', 'sender', '--out', str(workdir / f'{tag}.send.npz'),
@@ -748,7 +789,7 @@ def run_case(args, workdir: Path, case: Case) -> dict:
             raise RuntimeError(f'{tag}: the sender failed (logs: {workdir}/{tag}.sender.log)')
         final_memory = memory_kb(node.proc.pid)
     finally:
-        for child in (sender, receiver, node):
+        for child in (sender, receiver, sink, node):
             if child is not None:
                 child.stop()
     out = analyse(workdir / f'{tag}.send.npz', workdir / f'{tag}.recv.npz', samples,
@@ -1133,7 +1174,7 @@ def main():
                              'directory, removed)')
     parser.add_argument('--json', metavar='FILE', default='', help='also write results as JSON')
     # internal: the child processes
-    parser.add_argument('--role', choices=('sender', 'receiver'), help=argparse.SUPPRESS)
+    parser.add_argument('--role', choices=('sender', 'receiver', 'sink'), help=argparse.SUPPRESS)
     parser.add_argument('--out', help=argparse.SUPPRESS)
     parser.add_argument('--rate', type=float, help=argparse.SUPPRESS)
     parser.add_argument('--form', default='four', help=argparse.SUPPRESS)
@@ -1146,6 +1187,8 @@ def main():
         return run_sender(args)
     if args.role == 'receiver':
         return run_receiver(args)
+    if args.role == 'sink':
+        return run_wrench_sink(args)
 
     if args.quick:
         args.duration = min(args.duration, 5.0)
