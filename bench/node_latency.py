@@ -14,7 +14,8 @@ more processes of this script talk to it:
             by a sleep + busy-wait hybrid on CLOCK_MONOTONIC (timer slack 1 ns), and
             records the time just before each pose publish() call;
   receiver  subscribes actuator_efforts (records the receive time per stamp) and
-            /diagnostics;
+            /diagnostics, spun (like the sink) by the node's own executor, which takes
+            half the CPU of rclpy's;
   sink      with the joint wrenches on (``+jw``): subscribes the 30
             joint_wrenches/leg<j>/joint<i> topics (raw, counted; its count is in its log),
             since the node writes an output only when it has a subscriber.
@@ -454,9 +455,9 @@ def run_sender(args) -> int:
 def run_receiver(args) -> int:
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
-    from rclpy.executors import SingleThreadedExecutor
     from rclpy.serialization import deserialize_message
     from rclpy.signals import SignalHandlerOptions
+    from rrrp_dynamics.executor import SetpointExecutor
     from sensor_msgs.msg import JointState
     from trajectory_msgs.msg import JointTrajectory
 
@@ -487,7 +488,7 @@ def run_receiver(args) -> int:
                           else (JointState, 'actuator_efforts'))
     node.create_subscription(output_type, topic, on_output, _qos(1000), raw=True)
     node.create_subscription(DiagnosticArray, '/diagnostics', on_diagnostics, _qos(100))
-    executor = SingleThreadedExecutor()
+    executor = SetpointExecutor()      # the node's own: the leaner, less CPU beside it
     executor.add_node(node)
     deadline = time.monotonic() + STARTUP_TIMEOUT
     while node.count_publishers(topic) < 1:
@@ -527,8 +528,8 @@ def run_receiver(args) -> int:
 def run_wrench_sink(args) -> int:
     import rclpy
     from geometry_msgs.msg import WrenchStamped
-    from rclpy.executors import SingleThreadedExecutor
     from rclpy.signals import SignalHandlerOptions
+    from rrrp_dynamics.executor import SetpointExecutor
     from rrrp_dynamics.setpoints import WRENCH_JOINTS
 
     stop = []
@@ -543,7 +544,7 @@ def run_wrench_sink(args) -> int:
     for j, i in WRENCH_JOINTS:
         node.create_subscription(WrenchStamped, f'joint_wrenches/leg{j}/joint{i}', on_wrench,
                                  _qos(1000), raw=True)
-    executor = SingleThreadedExecutor()
+    executor = SetpointExecutor()      # the node's own: the leaner, less CPU beside it
     executor.add_node(node)
     _say('READY')
     try:
