@@ -1,0 +1,390 @@
+"""
+Where a setpoint's time goes inside the compiled core: µs per point of each stage.
+
+    python bench/core_split.py [--points 1000] [--repeats 15]
+
+A fixed smooth trajectory (``SinusoidalMotion.random`` of seed 2026, 1 kHz, a constant
+external wrench: the first motion of bench/pipeline.py's random stream) is first solved
+point by point with ``gmres`` (the whole ``newton_euler.setpoint`` kernel), keeping every
+point's motion, A and b.  Then each stage's kernels run alone over all the points, in a
+compiled loop (one Python call a stage, the best of ``--repeats``), on those stored values:
+
+  inputs          validation, quaternion → R (``rotation_from_inputs``)
+  IK              ``setpoint_kinematics`` without the motion, each point warm-started from
+                  the previous one's solution and its inverse Jacobians, as in the pipeline
+  leg Jacobians   J, J⁻¹ and condition number of the six legs at the solution
+  motion          the whole ``setpoint_kinematics`` less the IK: leg Jacobians, the actuator
+                  Jacobian and its condition, joint rates/accelerations, link motion
+  rates           ``leg_rates`` of the six legs alone (Eqs. 3–13)
+  A, b            ``assemble``, ``right_hand_side``
+  factorisation   the block elimination of A (``joint_geometry`` + ``block_factor``)
+  block apply     one x = M·b, and one sparse product A·x
+  GMRES           ``solve_gmres`` along the points (lagged preconditioner, warm starts; its
+                  refactorisations included), then ``finish``
+  residual        ``relative_residual``; ``finish`` alone
+
+then the whole ``setpoint`` kernel along the points (gmres and block) and ``solve_batch``
+on one thread, for the sum.  Iterations, factorisations and IK steps are counted.
+"""
+import argparse
+import time
+
+from numba import njit
+import numpy as np
+
+import numba
+from rrrp_dynamics import kinematics as kin
+from rrrp_dynamics import newton_euler as ne
+from rrrp_dynamics.dynamics import InverseDynamics
+from rrrp_dynamics.rotation import matrix_to_quaternion
+from rrrp_dynamics.trajectory import SinusoidalMotion
+
+N_LEGS = 6
+
+
+def trajectory(points, seed=2026):
+    """Return the inputs (points, INPUT_SIZE) of one smooth random motion at 1 kHz, with a wrench."""
+    rng = np.random.default_rng(seed)
+    motion = SinusoidalMotion.random(rng)
+    wrench = rng.uniform(-20, 20, 6) * [1, 1, 1, 0.1, 0.1, 0.1]
+    inputs = np.zeros((points, ne.INPUT_SIZE))
+    for k in range(points):
+        s = motion.state(k * 1e-3)
+        inputs[k, 0:3], inputs[k, 3:7] = s.position, matrix_to_quaternion(s.rotation)
+        inputs[k, 12:18], inputs[k, 18:24], inputs[k, 24:30] = s.twist, s.accel, wrench
+        inputs[k, 30:33] = (0.0, 0.0, -9.81)
+    return inputs
+
+
+@njit
+def record(inputs, model, stream, outs, datas, rhss):
+    """Run ``setpoint`` along the rows, keeping each row's out, A and b."""
+    (q_warm, inverse_warm, counters, history, joint_origins, joint_axes, leg_lu, leg_pivots,
+     leg_n, platform_lu, platform_pivots, data, rhs) = stream
+    stats, info = np.zeros(2), np.zeros(kin.INFO_SIZE + 1)
+    total = 0
+    for row in range(len(inputs)):
+        status = ne.setpoint(inputs[row], 0, *model, q_warm, inverse_warm, counters, history,
+                             joint_origins, joint_axes, leg_lu, leg_pivots, leg_n,
+                             platform_lu, platform_pivots, data, rhs, outs[row], stats, info)
+        if status != 0:
+            return -status
+        total += int(stats[0])
+        datas[row, :] = data
+        rhss[row, :] = rhs
+    return total
+
+
+@njit
+def whole(inputs, model, stream, out):
+    """Run the whole ``setpoint`` kernel along the rows (one stream)."""
+    (q_warm, inverse_warm, counters, history, joint_origins, joint_axes, leg_lu, leg_pivots,
+     leg_n, platform_lu, platform_pivots, data, rhs) = stream
+    stats, info = np.zeros(2), np.zeros(kin.INFO_SIZE + 1)
+    for row in range(len(inputs)):
+        ne.setpoint(inputs[row], 0, *model, q_warm, inverse_warm, counters, history,
+                    joint_origins, joint_axes, leg_lu, leg_pivots, leg_n, platform_lu,
+                    platform_pivots, data, rhs, out, stats, info)
+    return counters[ne.FACTORISATIONS]
+
+
+@njit
+def stage_inputs(inputs):
+    rotation, info = np.empty((3, 3)), np.zeros(kin.INFO_SIZE)
+    for row in range(len(inputs)):
+        ne.rotation_from_inputs(inputs[row], 0, rotation, info)
+    return 0
+
+
+@njit
+def solution_inverses(outs):
+    """Return the inverse leg Jacobians at every row's solution (the next row's warm start)."""
+    inverses, jac, work = np.empty((len(outs), N_LEGS, 6, 6)), np.empty((6, 6)), np.empty((6, 6))
+    for row in range(len(outs)):
+        rot, org = kin.motion_views(outs[row])[3:5]
+        for j in range(N_LEGS):
+            kin.leg_jacobian(rot[j], org[j], jac)
+            kin.invert(jac, inverses[row, j], work)
+    return inverses
+
+
+@njit
+def stage_kinematics(inputs, outs, inverses, constants, motion_wanted, out):
+    """
+    Run setpoint_kinematics on every row, warm-started as in the pipeline.
+
+    Each row starts at the previous row's solution and its inverse Jacobians (stored);
+    returns the sum of the IK steps (the leg that needs most).
+    """
+    q, jac_inv = np.empty((N_LEGS, 6)), np.empty((N_LEGS, 6, 6))
+    rotation, info = np.empty((3, 3)), np.zeros(kin.INFO_SIZE)
+    steps = 0
+    for row in range(1, len(inputs)):
+        q[:, :] = kin.motion_views(outs[row - 1])[0]
+        jac_inv[:, :, :] = inverses[row - 1]
+        ne.rotation_from_inputs(inputs[row], 0, rotation, info)
+        kin.setpoint_kinematics(inputs[row, 0:3], rotation, inputs[row, 12:18],
+                                inputs[row, 18:24], q, jac_inv, True, *constants,
+                                motion_wanted, out, info)
+        steps += int(out[kin.MOTION_OFFSETS[-2]:][7])
+    return steps
+
+
+@njit
+def stage_warm_copies(outs, inverses):
+    """Copy the warm starts as stage_kinematics does (to subtract from it)."""
+    q, jac_inv = np.empty((N_LEGS, 6)), np.empty((N_LEGS, 6, 6))
+    total = 0.0
+    for row in range(1, len(outs)):
+        q[:, :] = kin.motion_views(outs[row - 1])[0]
+        jac_inv[:, :, :] = inverses[row - 1]
+        total += q[0, 0] + jac_inv[0, 0, 0]
+    return total
+
+
+@njit
+def stage_leg_jacobians(outs, jacobian_scale, inverse_scale):
+    jac, jac_inv, work = np.empty((6, 6)), np.empty((6, 6)), np.empty((6, 6))
+    total = 0.0
+    for row in range(len(outs)):
+        rot, org = kin.motion_views(outs[row])[3:5]
+        for j in range(N_LEGS):
+            kin.leg_jacobian(rot[j], org[j], jac)
+            kin.invert(jac, jac_inv, work)
+            total += kin.frobenius_condition(jac, jac_inv, jacobian_scale, inverse_scale)
+    return total
+
+
+@njit
+def stage_rates(inputs, outs, constants):
+    com_local = constants[5]
+    jac, jac_inv, work = np.empty((6, 6)), np.empty((6, 6)), np.empty((6, 6))
+    lever, scratch = np.empty(3), np.empty((4, 6))
+    for row in range(len(outs)):
+        (_, qd, qdd, rot, org, body_twist, body_twist_rate, com, com_acceleration,
+         _) = kin.motion_views(outs[row])
+        for j in range(N_LEGS):
+            kin.leg_jacobian(rot[j], org[j], jac)
+            kin.invert(jac, jac_inv, work)
+        for j in range(N_LEGS):
+            for c in range(3):
+                lever[c] = org[j, 5, c] - inputs[row, c]
+            kin.leg_rates(jac, jac_inv, lever, inputs[row, 12:18], inputs[row, 18:24],
+                          com_local, rot[j], org[j], qd[j], qdd[j], body_twist[j],
+                          body_twist_rate[j], com[j], com_acceleration[j], scratch)
+    return 0
+
+
+@njit
+def stage_leg_inverses(outs):
+    """Compute the six J, J⁻¹ of stage_rates alone (to subtract from it)."""
+    jac, jac_inv, work = np.empty((6, 6)), np.empty((6, 6)), np.empty((6, 6))
+    for row in range(len(outs)):
+        rot, org = kin.motion_views(outs[row])[3:5]
+        for j in range(N_LEGS):
+            kin.leg_jacobian(rot[j], org[j], jac)
+            kin.invert(jac, jac_inv, work)
+    return 0
+
+
+@njit
+def stage_assemble(outs, src, sign, data):
+    for row in range(len(outs)):
+        rot, org = kin.motion_views(outs[row])[3:5]
+        ne.assemble(rot, org, src, sign, data)
+    return 0
+
+
+@njit
+def stage_rhs(inputs, outs, mass, inertia, platform, rhs):
+    rotation, info = np.empty((3, 3)), np.zeros(kin.INFO_SIZE)
+    for row in range(len(outs)):
+        ne.rotation_from_inputs(inputs[row], 0, rotation, info)
+        (_, _, _, rot, org, body_twist, body_twist_rate, com, com_acceleration,
+         _) = kin.motion_views(outs[row])
+        ne.right_hand_side(inputs[row, 0:3], rotation, inputs[row, 12:18], inputs[row, 18:24],
+                           inputs[row, 24:30], inputs[row, 30:33], mass, inertia, platform,
+                           rot, org, body_twist, body_twist_rate, com, com_acceleration, True,
+                           rhs)
+    return 0
+
+
+@njit
+def stage_factor(outs, preconditioner):
+    (joint_origins, joint_axes, leg_lu, leg_pivots, leg_n, platform_lu,
+     platform_pivots) = preconditioner
+    for row in range(len(outs)):
+        rot, org = kin.motion_views(outs[row])[3:5]
+        ne.joint_geometry(rot, org, joint_origins, joint_axes)
+        ne.block_factor(joint_origins, joint_axes, leg_lu, leg_pivots, leg_n, platform_lu,
+                        platform_pivots)
+    return 0
+
+
+@njit
+def stage_apply(rhss, preconditioner, x):
+    (joint_origins, joint_axes, leg_lu, leg_pivots, leg_n, platform_lu,
+     platform_pivots) = preconditioner
+    for row in range(len(rhss)):
+        ne.block_apply(joint_origins, joint_axes, leg_lu, leg_pivots, leg_n, platform_lu,
+                       platform_pivots, True, rhss[row], x)
+    return 0
+
+
+@njit
+def stage_multiply(datas, indptr, indices, x, out):
+    for row in range(len(datas)):
+        ne.multiply(indptr, indices, datas[row], x, out)
+    return 0
+
+
+@njit
+def stage_gmres(outs, datas, rhss, indptr, indices, settings, preconditioner, x):
+    """solve_gmres + finish along the rows; returns (iterations, factorisations)."""
+    (joint_origins, joint_axes, leg_lu, leg_pivots, leg_n, platform_lu,
+     platform_pivots) = preconditioner
+    counters, history = np.zeros(ne.COUNTERS, np.int64), np.zeros((3, rhss.shape[1]))
+    forces, stats, info = np.empty(6), np.zeros(2), np.zeros(kin.INFO_SIZE)
+    total = 0
+    for row in range(len(rhss)):
+        rot, org = kin.motion_views(outs[row])[3:5]
+        rhs = rhss[row]
+        b_norm = np.sqrt(np.dot(rhs, rhs))
+        status, iterations, residual = ne.solve_gmres(
+            indptr, indices, datas[row], rhs, b_norm, True, settings[0], counters, history,
+            joint_origins, joint_axes, leg_lu, leg_pivots, leg_n, platform_lu,
+            platform_pivots, rot, org, x)
+        ne.finish(x, b_norm, residual, iterations, rot, settings[0], settings[1], counters,
+                  history, forces, stats, info)
+        total += iterations
+    return total, counters[ne.FACTORISATIONS]
+
+
+@njit
+def stage_residual(outs, datas, rhss, indptr, indices):
+    total = 0.0
+    for row in range(len(rhss)):
+        x = outs[row, kin.MOTION_SIZE + 6:]
+        total += ne.relative_residual(indptr, indices, datas[row], x, rhss[row], 1.0)
+    return total
+
+
+@njit
+def stage_finish(outs, settings):
+    counters, history = np.zeros(ne.COUNTERS, np.int64), np.zeros((3, 156))
+    forces, stats, info = np.empty(6), np.zeros(2), np.zeros(kin.INFO_SIZE)
+    for row in range(len(outs)):
+        rot = kin.motion_views(outs[row])[3]
+        ne.finish(outs[row, kin.MOTION_SIZE + 6:], 1.0, 0.0, 1, rot, settings[0], settings[1],
+                  counters, history, forces, stats, info)
+    return 0
+
+
+def best(function, repeats, *args):
+    """Best wall time (s) of function(*args) over repeats calls, and its last result."""
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        result = function(*args)
+        times.append(time.perf_counter() - start)
+    return min(times), result
+
+
+def fresh_stream(dyn):
+    """Return a fresh copy of an InverseDynamics' stream arrays (warm starts forgotten)."""
+    stream = tuple(a.copy() for a in dyn._stream)
+    stream[0][:] = dyn.model.q_home
+    stream[2][:] = 0
+    return stream
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.strip().split('\n')[0])
+    parser.add_argument('--points', type=int, default=1000)
+    parser.add_argument('--repeats', type=int, default=15)
+    args = parser.parse_args()
+    numba.set_num_threads(1)
+    inputs = trajectory(args.points)
+    n = args.points
+    gmres, block = InverseDynamics(), InverseDynamics(solver='block')
+    model, size = gmres._model_arrays, gmres.size
+    constants = gmres.kinematics.constants
+    mass, inertia, platform, src, sign, indices, indptr, settings = model[10:18]
+    outs = np.zeros((n, kin.MOTION_SIZE + 6 + size))
+    datas, rhss = np.zeros((n, len(src))), np.zeros((n, size))
+    start = time.perf_counter()
+    total_iterations = record(inputs, model, fresh_stream(gmres), outs, datas, rhss)
+    print(f'compiled the harness in {time.perf_counter() - start:.1f} s; {n} points, '
+          f'gmres iterations {total_iterations / n:.2f} a point')
+    preconditioner = tuple(a.copy() for a in gmres._preconditioner)
+    out, x, product = np.zeros(kin.MOTION_SIZE + 6 + size), np.zeros(size), np.zeros(size)
+    data, rhs = np.zeros(len(src)), np.zeros(size)
+    jac_scale, inv_scale = constants[6], constants[7]
+    inverses = solution_inverses(outs)
+    block_model = block._model_arrays
+    stages = [
+        ('inputs', stage_inputs, (inputs,)),
+        ('warm-start copies', stage_warm_copies, (outs, inverses)),
+        ('IK (with inputs)', stage_kinematics, (inputs, outs, inverses, constants, False, out)),
+        ('kinematics (IK + motion, with inputs)', stage_kinematics,
+         (inputs, outs, inverses, constants, True, out)),
+        ('  leg J, J⁻¹, condition ×6', stage_leg_jacobians, (outs, jac_scale, inv_scale)),
+        ('  leg J, J⁻¹ ×6', stage_leg_inverses, (outs,)),
+        ('  leg J, J⁻¹ ×6 + rates ×6', stage_rates, (inputs, outs, constants)),
+        ('assemble A', stage_assemble, (outs, src, sign, data)),
+        ('right-hand side b (with inputs)', stage_rhs,
+         (inputs, outs, mass, inertia, platform, rhs)),
+        ('block factorisation', stage_factor, (outs, preconditioner)),
+        ('block apply (x = M b)', stage_apply, (rhss, preconditioner, x)),
+        ('sparse product A x', stage_multiply, (datas, indptr, indices, x, product)),
+        ('GMRES (solve_gmres + finish)', stage_gmres,
+         (outs, datas, rhss, indptr, indices, settings, preconditioner, x)),
+        ('relative residual', stage_residual, (outs, datas, rhss, indptr, indices)),
+        ('finish', stage_finish, (outs, settings)),
+    ]
+    times, results = {}, {}
+    for name, function, stage_args in stages:
+        function(*stage_args)                             # compile
+        times[name], results[name] = best(function, args.repeats, *stage_args)
+    whole(inputs, model, fresh_stream(gmres), out)
+    whole_gmres = min(best(lambda: whole(inputs, model, fresh_stream(gmres), out), 1)[0]
+                      for _ in range(args.repeats))
+    whole_block = min(best(lambda: whole(inputs, block_model, fresh_stream(block), out), 1)[0]
+                      for _ in range(args.repeats))
+    batch = {}
+    positions, quaternions = inputs[:, 0:3], inputs[:, 3:7]
+    twists, accels, wrenches = inputs[:, 12:18], inputs[:, 18:24], inputs[:, 24:30]
+    for dyn in (gmres, block):
+        dyn.solve_batch(positions, quaternions, twists, accels, wrenches)
+        batch[dyn.solver] = best(dyn.solve_batch, args.repeats, positions, quaternions, twists,
+                                 accels, wrenches)[0]
+    us = {name: 1e6 * t / n for name, t in times.items()}
+    print(f'\nµs per point, best of {args.repeats} (one thread)')
+    for name, value in us.items():
+        print(f'  {name:<40} {value:7.2f}')
+    ik_steps = results['IK (with inputs)']
+    iterations, factorisations = results['GMRES (solve_gmres + finish)']
+    print(f'\nIK Newton steps (the leg that needs most) {ik_steps / (n - 1):.2f} a point; GMRES '
+          f'{iterations / n:.2f} iterations and {factorisations / n:.3f} factorisations a '
+          'point')
+    derived = {
+        'IK': us['IK (with inputs)'] - us['inputs'] - us['warm-start copies'],
+        'conditions and actuator Jacobian': (us['kinematics (IK + motion, with inputs)']
+                                             - us['IK (with inputs)']
+                                             - (us['  leg J, J⁻¹ ×6 + rates ×6']
+                                                - us['  leg J, J⁻¹ ×6'])),
+        'joint rates, link motion': us['  leg J, J⁻¹ ×6 + rates ×6'] - us['  leg J, J⁻¹ ×6'],
+        'GMRES less its factorisations': (us['GMRES (solve_gmres + finish)']
+                                          - factorisations / n * us['block factorisation']),
+    }
+    print('derived:')
+    for name, value in derived.items():
+        print(f'  {name:<40} {value:7.2f}')
+    print(f'\nwhole setpoint kernel along the points: gmres {1e6 * whole_gmres / n:.2f}, '
+          f'block {1e6 * whole_block / n:.2f} µs a point')
+    print(f'solve_batch, one thread: gmres {1e3 * batch["gmres"]:.1f} ms, block '
+          f'{1e3 * batch["block"]:.1f} ms for {n} points')
+
+
+if __name__ == '__main__':
+    main()
