@@ -29,10 +29,10 @@ on one thread, for the sum.  Iterations, factorisations and IK steps are counted
 import argparse
 import time
 
+import numba
 from numba import njit
 import numpy as np
 
-import numba
 from rrrp_dynamics import kinematics as kin
 from rrrp_dynamics import newton_euler as ne
 from rrrp_dynamics.dynamics import InverseDynamics
@@ -43,7 +43,7 @@ N_LEGS = 6
 
 
 def trajectory(points, seed=2026):
-    """Return the inputs (points, INPUT_SIZE) of one smooth random motion at 1 kHz, with a wrench."""
+    """Return the inputs (points, INPUT_SIZE) of a smooth random motion at 1 kHz, with a wrench."""
     rng = np.random.default_rng(seed)
     motion = SinusoidalMotion.random(rng)
     wrench = rng.uniform(-20, 20, 6) * [1, 1, 1, 0.1, 0.1, 0.1]
@@ -66,7 +66,8 @@ def record(inputs, model, stream, outs, datas, rhss):
     for row in range(len(inputs)):
         status = ne.setpoint(inputs[row], 0, *model, q_warm, inverse_warm, counters, history,
                              joint_origins, joint_axes, leg_lu, leg_pivots, leg_n,
-                             platform_lu, platform_pivots, data, rhs, outs[row], stats, info)
+                             platform_lu, platform_pivots, data, rhs, outs[row],
+                             kin.motion_views(outs[row]), stats, info)
         if status != 0:
             return -status
         total += int(stats[0])
@@ -81,10 +82,11 @@ def whole(inputs, model, stream, out):
     (q_warm, inverse_warm, counters, history, joint_origins, joint_axes, leg_lu, leg_pivots,
      leg_n, platform_lu, platform_pivots, data, rhs) = stream
     stats, info = np.zeros(2), np.zeros(kin.INFO_SIZE + 1)
+    motion = kin.motion_views(out)
     for row in range(len(inputs)):
         ne.setpoint(inputs[row], 0, *model, q_warm, inverse_warm, counters, history,
                     joint_origins, joint_axes, leg_lu, leg_pivots, leg_n, platform_lu,
-                    platform_pivots, data, rhs, out, stats, info)
+                    platform_pivots, data, rhs, out, motion, stats, info)
     return counters[ne.FACTORISATIONS]
 
 
@@ -118,6 +120,7 @@ def stage_kinematics(inputs, outs, inverses, constants, motion_wanted, out):
     """
     q, jac_inv = np.empty((N_LEGS, 6)), np.empty((N_LEGS, 6, 6))
     rotation, info = np.empty((3, 3)), np.zeros(kin.INFO_SIZE)
+    motion = kin.motion_views(out)
     steps = 0
     for row in range(1, len(inputs)):
         q[:, :] = kin.motion_views(outs[row - 1])[0]
@@ -125,8 +128,8 @@ def stage_kinematics(inputs, outs, inverses, constants, motion_wanted, out):
         ne.rotation_from_inputs(inputs[row], 0, rotation, info)
         kin.setpoint_kinematics(inputs[row, 0:3], rotation, inputs[row, 12:18],
                                 inputs[row, 18:24], q, jac_inv, True, *constants,
-                                motion_wanted, out, info)
-        steps += int(out[kin.MOTION_OFFSETS[-2]:][7])
+                                motion_wanted, motion, info)
+        steps += int(motion[-1][7])
     return steps
 
 

@@ -87,19 +87,23 @@ def entry(signature, **options):
 @njit(**_COMPILE)
 def leg_frames(q, base_frame, base_point, base_offset, platform_offset, rot, org):
     """Frames F_1..F_6 of one leg (Eq. 1 with the D–H table of spec §3): rot, org."""
-    previous = base_frame
+    # Element by element: a slice copy within rot would go through a temporary array.
     for i in range(6):
         if i == ACTUATED_JOINT:                           # α_4 = θ_4 = 0: same rotation
-            rot[i, :, :] = rot[i - 1]
-        else:                                             # F_(i−1)·RotX(α_i)·RotZ(θ_i)
-            c, s = math.cos(q[i]), math.sin(q[i])
-            ca, sa = COS_ALPHA[i], SIN_ALPHA[i]
             for r in range(3):
-                p0, p1, p2 = previous[r, 0], previous[r, 1], previous[r, 2]
-                rot[i, r, 0] = p0 * c + (p1 * ca + p2 * sa) * s
-                rot[i, r, 1] = -p0 * s + (p1 * ca + p2 * sa) * c
-                rot[i, r, 2] = -p1 * sa + p2 * ca
-        previous = rot[i]
+                for c in range(3):
+                    rot[i, r, c] = rot[i - 1, r, c]
+            continue
+        c, s = math.cos(q[i]), math.sin(q[i])             # F_(i−1)·RotX(α_i)·RotZ(θ_i)
+        ca, sa = COS_ALPHA[i], SIN_ALPHA[i]
+        for r in range(3):
+            if i == 0:
+                p0, p1, p2 = base_frame[r, 0], base_frame[r, 1], base_frame[r, 2]
+            else:
+                p0, p1, p2 = rot[i - 1, r, 0], rot[i - 1, r, 1], rot[i - 1, r, 2]
+            rot[i, r, 0] = p0 * c + (p1 * ca + p2 * sa) * s
+            rot[i, r, 1] = -p0 * s + (p1 * ca + p2 * sa) * c
+            rot[i, r, 2] = -p1 * sa + p2 * ca
     for c in range(3):
         org[0, c] = base_point[c]                                   # O_1 = O_Bj
         org[1, c] = base_point[c] + base_offset * rot[0, c, 0]      # a_2 = U_b along X_1
@@ -139,10 +143,10 @@ def invert(matrix, inverse, work):
     inverse undefined) when a pivot is zero or not finite.
     """
     n = matrix.shape[0]
-    work[:, :] = matrix
-    inverse[:, :] = 0.0
-    for i in range(n):
-        inverse[i, i] = 1.0
+    for r in range(n):                  # (element by element: a slice copy costs ~20 ns)
+        for c in range(n):
+            work[r, c] = matrix[r, c]
+            inverse[r, c] = 1.0 if r == c else 0.0
     for col in range(n):
         pivot, size = col, abs(work[col, col])
         for r in range(col + 1, n):
@@ -280,7 +284,8 @@ def leg_rates(jac, jac_inv, lever, twist, accel, com_local, rot, org, qd, qdd, b
     end[0] = v[0] + w[1] * lever[2] - w[2] * lever[1]     # velocity of O_Pj: v + ω × r
     end[1] = v[1] + w[2] * lever[0] - w[0] * lever[2]
     end[2] = v[2] + w[0] * lever[1] - w[1] * lever[0]
-    end[3:] = w
+    for c in range(3):              # (element by element: a slice copy costs ~20 ns)
+        end[3 + c] = w[c]
     for i in range(6):                                      # q̇ = J⁻¹·V_6 (Eq. 3)
         qd[i] = 0.0
         for k in range(6):
@@ -291,12 +296,14 @@ def leg_rates(jac, jac_inv, lever, twist, accel, com_local, rot, org, qd, qdd, b
             joint_twist[c] = jac[c, i] * qd[i]
             body_twist[i, c] = joint_twist[c] + (body_twist[i - 1, c] if i else 0.0)
         motion_cross(body_twist[i], joint_twist, bias)
-        body_twist_rate[i, :] = bias                        # V̇_i at q̈ = 0
+        for c in range(6):
+            body_twist_rate[i, c] = bias[c]                 # V̇_i at q̈ = 0
     # The platform's twist rate at O_6: (a − ω × v + α × r, α), less the bias (Eq. 5).
     end[0] = a[0] - (w[1] * v[2] - w[2] * v[1]) + alpha[1] * lever[2] - alpha[2] * lever[1]
     end[1] = a[1] - (w[2] * v[0] - w[0] * v[2]) + alpha[2] * lever[0] - alpha[0] * lever[2]
     end[2] = a[2] - (w[0] * v[1] - w[1] * v[0]) + alpha[0] * lever[1] - alpha[1] * lever[0]
-    end[3:] = alpha
+    for c in range(3):
+        end[3 + c] = alpha[c]
     for c in range(6):
         end[c] -= bias[c]
     for i in range(6):                                      # q̈ = J⁻¹·(V̇_6 − bias) (Eq. 5)
@@ -353,18 +360,19 @@ def motion_views(out):
 def setpoint_kinematics(position, rotation, twist, accel, q, jac_inv, have_inverse,
                         base_frames, base_points, platform_frames, platform_points, q_home,
                         com_local, jacobian_scale, inverse_scale, twist_scale, lengths,
-                        motion_wanted, out, info):
+                        motion_wanted, motion, info):
     """
     Inverse kinematics and link motion of all legs for one platform state.
 
     IK of every leg from q (in place; with have_inverse, jac_inv holds the inverse leg
     Jacobians there), then, if motion_wanted, conditioning checks and the motion of every
-    link into the flat motion buffer out (MOTION_LAYOUT; jac_inv: the inverse Jacobians at
+    link into motion, the views of a flat motion buffer (``motion_views``, made once by the
+    caller: ten reshapes cost about as much as an IK step; jac_inv: the inverse Jacobians at
     the solution).  lengths = (U_b, U_p, stroke min, stroke max).  Returns a status code
     (info says which leg).
     """
     (_, qd, qdd, rot, org, body_twist, body_twist_rate, com, com_acceleration,
-     conditions) = motion_views(out)
+     conditions) = motion
     u_b, u_p = lengths[0], lengths[1]
     target_r, target_o = np.empty((3, 3)), np.empty(3)
     jac, work = np.empty((N_LEGS, 6, 6)), np.empty((6, 6))
@@ -427,7 +435,8 @@ def setpoint_kinematics(position, rotation, twist, accel, q, jac_inv, have_inver
         for c in range(3):
             levers[j, c] = org[j, 5, c] - position[c]
         a, b, r = jac_inv[j, ACTUATED_JOINT, :3], jac_inv[j, ACTUATED_JOINT, 3:], levers[j]
-        actuator[j, 0:3] = a
+        for c in range(3):
+            actuator[j, c] = a[c]
         actuator[j, 3] = r[1] * a[2] - r[2] * a[1] + b[0]
         actuator[j, 4] = r[2] * a[0] - r[0] * a[2] + b[1]
         actuator[j, 5] = r[0] * a[1] - r[1] * a[0] + b[2]
@@ -463,7 +472,7 @@ def kinematics_kernel(position, rotation, twist, accel, q, jac_inv, have_inverse
     return setpoint_kinematics(position, rotation, twist, accel, q, jac_inv, have_inverse,
                                base_frames, base_points, platform_frames, platform_points,
                                q_home, com_local, jacobian_scale, inverse_scale, twist_scale,
-                               lengths, motion_wanted, out, info)
+                               lengths, motion_wanted, motion_views(out), info)
 
 
 def raise_kinematics_error(status, info, model: Model):

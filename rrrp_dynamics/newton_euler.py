@@ -160,7 +160,8 @@ def right_hand_side(position, rotation, twist, accel, wrench, gravity, mass, ine
                 inertial[c] = mass[link] * (com_acceleration[j, link, c] - gravity[c])
             euler_term(rot[j, link], inertia[link], body_twist[j, link, 3:],
                        body_twist_rate[j, link, 3:], euler)
-            moment[:] = euler                                    # about O_B: N + r̃_B,C·G
+            for c in range(3):                                   # about O_B: N + r̃_B,C·G
+                moment[c] = euler[c]
             cross_add(com[j, link], inertial, 1.0, moment)
             for c in range(3):
                 b[18 * body + 3 * j + c] += inertial[c]
@@ -191,7 +192,8 @@ def right_hand_side(position, rotation, twist, accel, wrench, gravity, mass, ine
         mp_euler[a] -= wrench[3 + a]
     cross_add(lever, mp_inertial, 1.0, mp_euler)
     cross_add(position, wrench[:3], -1.0, mp_euler)
-    b[147:150] = mp_euler
+    for a in range(3):
+        b[147 + a] = mp_euler[a]
 
 
 @njit(**_COMPILE)
@@ -285,10 +287,13 @@ def lu_solve(lu, pivots, v):
 @njit(**_COMPILE)
 def joint_geometry(rot, org, joint_origins, joint_axes):
     """r_k and R_k of the five joints that carry unknowns, for the block elimination."""
-    for j in range(N_LEGS):
+    for j in range(N_LEGS):             # (element by element: 30 slice copies cost ~1 µs)
         for k in range(5):
-            joint_origins[j, k, :] = org[j, JOINT_FRAMES[k]]
-            joint_axes[j, k, :, :] = rot[j, JOINT_FRAMES[k]]
+            frame = JOINT_FRAMES[k]
+            for c in range(3):
+                joint_origins[j, k, c] = org[j, frame, c]
+                for axis in range(3):
+                    joint_axes[j, k, c, axis] = rot[j, frame, c, axis]
 
 
 @njit(**_COMPILE)
@@ -417,6 +422,8 @@ def gmres(indptr, indices, data, rhs, x0, joint_origins, joint_axes, leg_lu, leg
     Gram–Schmidt with one reorthogonalisation, Givens rotations on the Hessenberg matrix;
     starts from 0 instead when x0 is worse than that.  Returns (iterations, converged:
     ‖M(b − A x)‖ ≤ rtol·‖x0‖ by the Arnoldi estimate, or ≤ rtol·‖M b‖ from 0).
+
+    Vector operations are loops: an array expression allocates a temporary each time.
     """
     n = len(rhs)
     residual, w = np.empty(n), np.empty(n)
@@ -426,20 +433,21 @@ def gmres(indptr, indices, data, rhs, x0, joint_origins, joint_axes, leg_lu, leg
         residual[i] = rhs[i] - residual[i]
         b_norm += rhs[i] ** 2
         r_norm += residual[i] ** 2
-    start = x0
-    if not r_norm < b_norm:                                   # worse than x0 = 0
-        start = np.zeros(n)
-        residual[:] = rhs
+    from_zero = not r_norm < b_norm                           # x0 is worse than 0
+    for i in range(n):
+        x[i] = 0.0 if from_zero else x0[i]
+        if from_zero:
+            residual[i] = rhs[i]
     block_apply(joint_origins, joint_axes, leg_lu, leg_pivots, leg_n, platform_lu,
                 platform_pivots, exact, residual, w)
     beta = math.sqrt(np.dot(w, w))
-    start_norm = math.sqrt(np.dot(start, start))
+    start_norm = math.sqrt(np.dot(x, x))
     tolerance = rtol * (start_norm if start_norm > 0.0 else beta)
-    x[:] = start
     if beta <= tolerance:
         return 0, True
     basis = np.empty((max_iterations + 1, n))                 # V (rows)
-    basis[0] = w / beta
+    for i in range(n):
+        basis[0, i] = w[i] / beta
     triangle = np.empty((max_iterations, max_iterations))     # R of H = QR, by columns
     cosines, sines = np.empty(max_iterations), np.empty(max_iterations)
     g = np.zeros(max_iterations + 1)                          # Qᵀ·β e_1
@@ -456,7 +464,9 @@ def gmres(indptr, indices, data, rhs, x0, joint_origins, joint_axes, leg_lu, leg
             for i in range(k + 1):
                 coefficients[i] = np.dot(basis[i], w)
             for i in range(k + 1):
-                w -= coefficients[i] * basis[i]
+                coefficient = coefficients[i]
+                for e in range(n):
+                    w[e] -= coefficient * basis[i, e]
         column = triangle[:, k]
         for i in range(k + 1):
             column[i] = h[i] + correction[i]
@@ -475,13 +485,15 @@ def gmres(indptr, indices, data, rhs, x0, joint_origins, joint_axes, leg_lu, leg
         converged = abs(g[k]) <= tolerance or h_next == 0.0
         if converged or k == max_iterations:
             break
-        basis[k] = w / h_next
+        for e in range(n):
+            basis[k, e] = w[e] / h_next
     for j in range(k - 1, -1, -1):                            # R y = g: back-substitute
         g[j] /= triangle[j, j]
         for i in range(j):
             g[i] -= triangle[i, j] * g[j]
     for j in range(k):
-        x += g[j] * basis[j]
+        for e in range(n):
+            x[e] += g[j] * basis[j, e]
     return k, converged
 
 
@@ -494,14 +506,15 @@ def warm_start(history, count, x0):
     x0 for GMRES: the quadratic extrapolation of the last three solutions (a stream of
     setpoints changes smoothly), else the linear one of two, else the last, else 0.
     """
-    if count == 3:
-        x0[:] = 3.0 * (history[2] - history[1]) + history[0]
-    elif count == 2:
-        x0[:] = 2.0 * history[1] - history[0]
-    elif count == 1:
-        x0[:] = history[0]
-    else:
-        x0[:] = 0.0
+    for i in range(len(x0)):
+        if count == 3:
+            x0[i] = 3.0 * (history[2, i] - history[1, i]) + history[0, i]
+        elif count == 2:
+            x0[i] = 2.0 * history[1, i] - history[0, i]
+        elif count == 1:
+            x0[i] = history[0, i]
+        else:
+            x0[i] = 0.0
 
 
 @njit(**_COMPILE)
@@ -519,13 +532,13 @@ def finish(x, b_norm, residual, iterations, rot, rtol, max_force, counters, hist
         counters[PRECONDITIONED] = 0
         info[1] = residual
         return SOLVER_NOT_CONVERGED
-    if b_norm:
+    if b_norm:                        # (loops: a copy within history needs a temporary)
         if counters[HISTORY] == 3:
-            history[0, :] = history[1]
-            history[1, :] = history[2]
-            history[2, :] = x
+            for i in range(len(x)):
+                history[0, i], history[1, i], history[2, i] = history[1, i], history[2, i], x[i]
         else:
-            history[counters[HISTORY], :] = x
+            for i in range(len(x)):
+                history[counters[HISTORY], i] = x[i]
             counters[HISTORY] += 1
     for j in range(N_LEGS):
         forces[j] = (x[36 + 3 * j] * rot[j, ACTUATED_JOINT, 0, 2]
@@ -579,7 +592,8 @@ def solve_gmres(indptr, indices, data, rhs, b_norm, exact, rtol, counters, histo
             return status, iterations, residual
         if good:
             break
-        x0[:] = x
+        for i in range(len(x)):
+            x0[i] = x[i]
     return OK, iterations, residual
 
 
@@ -602,13 +616,15 @@ def setpoint(inputs, orientation_kind, base_frames, base_points, platform_frames
              platform_points, q_home, com_local, jacobian_scale, inverse_scale, twist_scale,
              lengths, mass, inertia, platform, src, sign, indices, indptr, settings, solver,
              exact, q_warm, inverse_warm, counters, history, joint_origins, joint_axes, leg_lu,
-             leg_pivots, leg_n, platform_lu, platform_pivots, data, rhs, out, stats, info):
+             leg_pivots, leg_n, platform_lu, platform_pivots, data, rhs, out, motion, stats,
+             info):
     """
     Run the whole pipeline of one setpoint.
 
     The whole pipeline of one setpoint: inputs → IK → link motion → A, b → solve →
-    actuator forces, into out = [motion (MOTION_LAYOUT), forces (6), x].  Returns a status
-    code (OK, or the error with figures in info).
+    actuator forces, into out = [motion (MOTION_LAYOUT), forces (6), x]; motion: the views
+    ``motion_views(out)``, made once by the caller.  Returns a status code (OK, or the error
+    with figures in info).
     """
     rotation = np.empty((3, 3))
     status = rotation_from_inputs(inputs, orientation_kind, rotation, info)
@@ -617,15 +633,15 @@ def setpoint(inputs, orientation_kind, base_frames, base_points, platform_frames
     position, twist, accel = inputs[0:3], inputs[12:18], inputs[18:24]
     wrench, gravity = inputs[24:30], inputs[30:33]
     (q, _, _, rot, org, body_twist, body_twist_rate, com, com_acceleration,
-     _) = motion_views(out)
+     _) = motion
     forces, x = out[MOTION_SIZE:MOTION_SIZE + 6], out[MOTION_SIZE + 6:]
     q[:, :] = q_warm
     jac_inv = inverse_warm.copy()
     status = setpoint_kinematics(position, rotation, twist, accel, q, jac_inv,
                                  counters[HAVE_INVERSE] != 0, base_frames, base_points,
                                  platform_frames, platform_points, q_home, com_local,
-                                 jacobian_scale, inverse_scale, twist_scale, lengths, True, out,
-                                 info)
+                                 jacobian_scale, inverse_scale, twist_scale, lengths, True,
+                                 motion, info)
     if status != OK:
         return status
     q_warm[:, :] = q
@@ -683,7 +699,7 @@ def solve_setpoint(inputs, orientation_kind, base_frames, base_points, platform_
                     twist_scale, lengths, mass, inertia, platform, src, sign, indices, indptr,
                     settings, solver, exact, q_warm, inverse_warm, counters, history,
                     joint_origins, joint_axes, leg_lu, leg_pivots, leg_n, platform_lu,
-                    platform_pivots, data, rhs, out, stats, info)
+                    platform_pivots, data, rhs, out, motion_views(out), stats, info)
 
 
 @entry(f'int64({_F1}, {_F1}, {_I1}, {_I1}, {_F1}, {_F1}, {_I1}, {_F2}, {_F1}, {_F1})')
@@ -724,6 +740,8 @@ def solve_rows(inputs, orientation_kind, base_frames, base_points, platform_fram
         platform_lu, platform_pivots = np.empty((6, 6)), np.empty(6, np.int64)
         data, rhs = np.empty(nnz), np.empty(n)
         out, stats = np.zeros(MOTION_SIZE + 6 + n), np.zeros(2)
+        motion = motion_views(out)
+        q, qd, qdd = motion[:3]
         info = infos[c]
         failed_rows[c] = OK
         for row in range(bounds[c], bounds[c + 1]):
@@ -733,14 +751,13 @@ def solve_rows(inputs, orientation_kind, base_frames, base_points, platform_fram
                               inertia, platform, src, sign, indices, indptr, settings, solver,
                               exact, q_warm, inverse_warm, counters, history, joint_origins,
                               joint_axes, leg_lu, leg_pivots, leg_n, platform_lu,
-                              platform_pivots, data, rhs, out, stats, info)
+                              platform_pivots, data, rhs, out, motion, stats, info)
             if status != OK:
                 failed_rows[c] = status
                 info[len(info) - 1] = row
                 break
             iterations[row], residuals[row] = int(stats[0]), stats[1]
             forces[row, :] = out[MOTION_SIZE:MOTION_SIZE + 6]
-            q, qd, qdd = motion_views(out)[:3]
             q_out[row, :, :], qd_out[row, :, :], qdd_out[row, :, :] = q, qd, qdd
     failures = 0
     for c in range(chunks):
