@@ -184,9 +184,9 @@ class InverseDynamics:
         self._counters = np.zeros(ne.COUNTERS, dtype=np.int64)
         self._history = np.zeros((3, self.size))
         self._preconditioner = (np.zeros((N_LEGS, 5, 3)), np.zeros((N_LEGS, 5, 3, 3)),
-                                np.zeros((N_LEGS, 13, 13)),
-                                np.zeros((N_LEGS, 13), dtype=np.int64),
-                                np.zeros((N_LEGS, 13)), np.zeros((6, 6)),
+                                np.zeros((N_LEGS, ne.LEG_UNKNOWNS, ne.LEG_UNKNOWNS)),
+                                np.zeros((N_LEGS, ne.LEG_UNKNOWNS), dtype=np.int64),
+                                np.zeros((N_LEGS, ne.LEG_UNKNOWNS)), np.zeros((6, 6)),
                                 np.zeros(6, dtype=np.int64))
         self._rhs = np.zeros(self.size)
         self._stream = ((self.kinematics.warm, self.kinematics.warm_inverse, self._counters,

@@ -62,6 +62,8 @@ FINITE_FIELDS = tuple((start, stop) for name, start, stop in INPUT_FIELDS
 JOINT_FRAMES = (0, 1, 3, 4, 5)
 #: The first link of each body of a leg (L2 and L3 form the body L_s, paper Eq. 17).
 BODY_LINKS = (0, 1, 3, 4)
+#: Unknowns of a leg left by the block elimination: f_6 and (τ_6x, τ_6y) (block_factor).
+LEG_UNKNOWNS = 5
 #: The preconditioner is refactorised at the current A once GMRES has needed this many
 #: iterations beyond the fewest since the last refactorisation, in total.
 PRECONDITIONER_EXCESS_ITERATIONS = 4
@@ -297,19 +299,25 @@ def joint_geometry(rot, org, joint_origins, joint_axes):
 
 
 @njit(**_COMPILE)
-def platform_rows(r6, axes6, y, out):
+def platform_rows(r6, axes6, z, out):
     """
     Add one leg's terms of the platform's six rows.
 
-    out += the platform's six rows of one leg's unknowns y = (f_6, t_1 … t_6):
+    out += the platform's six rows of one leg's reduced unknowns z = (f_6, t_6):
     (f_6, r_6 × f_6 + X_6 t_6x + Y_6 t_6y).
     """
     for c in range(3):
-        out[c] += y[c]
-        out[3 + c] += axes6[c, 0] * y[11] + axes6[c, 1] * y[12]
-    out[3] += r6[1] * y[2] - r6[2] * y[1]
-    out[4] += r6[2] * y[0] - r6[0] * y[2]
-    out[5] += r6[0] * y[1] - r6[1] * y[0]
+        out[c] += z[c]
+        out[3 + c] += axes6[c, 0] * z[3] + axes6[c, 1] * z[4]
+    out[3] += r6[1] * z[2] - r6[2] * z[1]
+    out[4] += r6[2] * z[0] - r6[0] * z[2]
+    out[5] += r6[0] * z[1] - r6[1] * z[0]
+
+
+@njit(**_COMPILE)
+def project(axes, v, axis):
+    """Return the component of v along column axis (0: X, 1: Y, 2: Z) of a joint frame."""
+    return axes[0, axis] * v[0] + axes[1, axis] * v[1] + axes[2, axis] * v[2]
 
 
 @njit(**_COMPILE)
@@ -321,37 +329,60 @@ def block_factor(joint_origins, joint_axes, leg_lu, leg_pivots, leg_n, platform_
     Factorise the block elimination of A at this geometry; returns a status.
 
     The Newton rows chain the joint forces of a leg: f_k = f_6 + g_k with g_k the sum of
-    the Newton terms of the bodies from joint k to the platform.  The Euler rows then hold
-    f_6 and the moment components t_1…t_6 (13 unknowns, 12 rows); with the row Z_4·f_4 = s
-    the leg's system K is square, and its solution is u + s·n, n = K⁻¹ e_13.  The
-    platform's six rows are then a 6×6 system S for the six actuator forces s.
+    the Newton terms of the bodies from joint k to the platform.  Indexing the joints
+    k = 0…4 (joints 1, 2, 4, 5, 6) and the bodies b = 0…3 (between joints b and b + 1), the
+    Euler rows of body b then read d_b × f_6 + T_b t_b − T_(b+1) t_(b+1) = h_b, with
+    d_b = r_b − r_(b+1), T_k = (X_k Y_k) and t_k = (τ_kx, τ_ky).  T_k has orthonormal
+    columns and Z_k is normal to both, so body b gives t_b = T_bᵀ v_b and Z_b·v_b = 0 with
+    v_b = h_b − d_b × f_6 + T_(b+1) t_(b+1).  Eliminated from the platform joint inwards,
+    every t_b is affine in z = (f_6, t_(k=4)); the four rows Z_b·v_b = 0 and the screw's
+    Z·f_6 = s − Z·g (Z, g of joint 4) are a 5×5 system R z = ρ (leg_lu: its LU costs
+    ~0.1 µs, the 13×13 one of the whole leg system ~0.75 µs), solved by u + s·n,
+    n = R⁻¹ e_5 (leg_n).  The platform's six rows are then a 6×6 system S for the six
+    actuator forces s.
     """
     platform_lu[:, :] = 0.0
     column = np.zeros(6)
+    gain = np.empty((3, 5))                    # ∂v_b/∂z
+    moment_gain = np.empty((2, 5))             # ∂t_(b+1)/∂z, then ∂t_b/∂z
     for j in range(N_LEGS):
-        k = leg_lu[j]
-        k[:, :] = 0.0
-        for body in range(4):                  # Euler rows of body (joints body, body+1)
+        reduced = leg_lu[j]
+        for axis in range(2):                  # t_6 = (z_3, z_4)
+            for col in range(LEG_UNKNOWNS):
+                moment_gain[axis, col] = 1.0 if col == 3 + axis else 0.0
+        for body in range(3, -1, -1):
+            axes_in, axes_out = joint_axes[j, body], joint_axes[j, body + 1]
+            for c in range(3):                 # T_(b+1) ∂t_(b+1)/∂z
+                for col in range(LEG_UNKNOWNS):
+                    gain[c, col] = (axes_out[c, 0] * moment_gain[0, col]
+                                    + axes_out[c, 1] * moment_gain[1, col])
             r_in, r_out = joint_origins[j, body], joint_origins[j, body + 1]
             d0, d1, d2 = r_in[0] - r_out[0], r_in[1] - r_out[1], r_in[2] - r_out[2]
-            row = 3 * body                     # (r_in − r_out) × f_6
-            k[row, 1], k[row, 2] = -d2, d1
-            k[row + 1, 0], k[row + 1, 2] = d2, -d0
-            k[row + 2, 0], k[row + 2, 1] = -d1, d0
-            for c in range(3):                 # + T_in t_in − T_out t_out
-                for axis in range(2):
-                    k[row + c, 3 + 2 * body + axis] = joint_axes[j, body, c, axis]
-                    k[row + c, 5 + 2 * body + axis] = -joint_axes[j, body + 1, c, axis]
-        for c in range(3):                     # Z_4·f_6 (= s − Z_4·g_4)
-            k[12, c] = joint_axes[j, 2, c, 2]
-        if not lu_factor(k, leg_pivots[j]):
+            gain[0, 1] += d2                   # − d_b × f_6
+            gain[0, 2] -= d1
+            gain[1, 0] -= d2
+            gain[1, 2] += d0
+            gain[2, 0] += d1
+            gain[2, 1] -= d0
+            for col in range(LEG_UNKNOWNS):
+                g0, g1, g2 = gain[0, col], gain[1, col], gain[2, col]
+                for axis in range(3):          # Z_b·v_b = 0; t_b = T_bᵀ v_b
+                    value = axes_in[0, axis] * g0 + axes_in[1, axis] * g1 + axes_in[2, axis] * g2
+                    if axis == 2:
+                        reduced[body, col] = value
+                    else:
+                        moment_gain[axis, col] = value
+        for col in range(LEG_UNKNOWNS):        # Z_4·f_6 (= s − Z_4·g_4)
+            reduced[4, col] = joint_axes[j, 2, col, 2] if col < 3 else 0.0
+        if not lu_factor(reduced, leg_pivots[j]):
             return LEG_BLOCK_SINGULAR
         leg_n[j, :] = 0.0
-        leg_n[j, 12] = 1.0
-        lu_solve(k, leg_pivots[j], leg_n[j])
+        leg_n[j, 4] = 1.0
+        lu_solve(reduced, leg_pivots[j], leg_n[j])
         column[:] = 0.0
         platform_rows(joint_origins[j, 4], joint_axes[j, 4], leg_n[j], column)
-        platform_lu[:, j] = column
+        for c in range(6):
+            platform_lu[c, j] = column[c]
     if not lu_factor(platform_lu, platform_pivots):
         return PLATFORM_BLOCK_SINGULAR
     return OK
@@ -361,41 +392,62 @@ def block_factor(joint_origins, joint_axes, leg_lu, leg_pivots, leg_n, platform_
 def block_apply(joint_origins, joint_axes, leg_lu, leg_pivots, leg_n, platform_lu,
                 platform_pivots, exact, rhs, x):
     """Set x = A⁻¹·rhs for the A that block_factor factorised (see there)."""
-    u = np.empty((N_LEGS, 13))
+    z = np.empty((N_LEGS, LEG_UNKNOWNS))
     g = np.zeros((N_LEGS, 5, 3))
+    h = np.empty((N_LEGS, 4, 3))
     target = np.zeros(6)
     axial = np.zeros(N_LEGS)
+    v = np.empty(3)
     for j in range(N_LEGS):
         for body in range(3, -1, -1):          # g_k = Σ_{bodies ≥ k} Newton terms
             for c in range(3):
                 g[j, body, c] = g[j, body + 1, c] + rhs[18 * body + 3 * j + c]
         for body in range(4):                  # h_b = N_b − r_b × g_b + r_(b+1) × g_(b+1)
-            h = u[j, 3 * body:3 * body + 3]
             for c in range(3):
-                h[c] = rhs[75 + 18 * body + 3 * j + c]
-            cross_add(joint_origins[j, body], g[j, body], -1.0, h)
-            cross_add(joint_origins[j, body + 1], g[j, body + 1], 1.0, h)
+                h[j, body, c] = rhs[75 + 18 * body + 3 * j + c]
+            cross_add(joint_origins[j, body], g[j, body], -1.0, h[j, body])
+            cross_add(joint_origins[j, body + 1], g[j, body + 1], 1.0, h[j, body])
         z4 = joint_axes[j, 2, :, 2]
         if exact:                              # τ_4jz: −Z_4 τ_4jz in L_s, +Z_4 τ_4jz in L4
             axial[j] = -rhs[150 + j]
             for c in range(3):
-                u[j, 3 + c] += axial[j] * z4[c]
-                u[j, 6 + c] -= axial[j] * z4[c]
-        u[j, 12] = -(z4[0] * g[j, 2, 0] + z4[1] * g[j, 2, 1] + z4[2] * g[j, 2, 2])
-        lu_solve(leg_lu[j], leg_pivots[j], u[j])
-        platform_rows(joint_origins[j, 4], joint_axes[j, 4], u[j], target)
+                h[j, 1, c] += axial[j] * z4[c]
+                h[j, 2, c] -= axial[j] * z4[c]
+        t0 = t1 = 0.0                          # ρ: v_b and t_b at z = 0, inwards
+        for body in range(3, -1, -1):
+            axes_in, axes_out = joint_axes[j, body], joint_axes[j, body + 1]
+            for c in range(3):
+                v[c] = h[j, body, c] + axes_out[c, 0] * t0 + axes_out[c, 1] * t1
+            z[j, body] = -project(axes_in, v, 2)
+            t0, t1 = project(axes_in, v, 0), project(axes_in, v, 1)
+        z[j, 4] = -(z4[0] * g[j, 2, 0] + z4[1] * g[j, 2, 1] + z4[2] * g[j, 2, 2])
+        lu_solve(leg_lu[j], leg_pivots[j], z[j])
+        platform_rows(joint_origins[j, 4], joint_axes[j, 4], z[j], target)
     for c in range(3):                         # S s = b_platform − Σ platform(u_j)
         target[c] = rhs[72 + c] - target[c]
         target[3 + c] = rhs[147 + c] - target[3 + c]
     lu_solve(platform_lu, platform_pivots, target)
     for j in range(N_LEGS):
         s = target[j]
-        for k in range(5):                     # f_k = f_6 + g_k, y = u + s n
+        for i in range(LEG_UNKNOWNS):          # z = u + s n
+            z[j, i] += s * leg_n[j, i]
+        for k in range(5):                     # f_k = f_6 + g_k
             for c in range(3):
-                x[18 * k + 3 * j + c] = u[j, c] + s * leg_n[j, c] + g[j, k, c]
-            for axis in range(2):
-                i = 3 + 2 * k + axis
-                x[90 + 12 * k + 2 * j + axis] = u[j, i] + s * leg_n[j, i]
+                x[18 * k + 3 * j + c] = z[j, c] + g[j, k, c]
+        t0, t1 = z[j, 3], z[j, 4]              # t_6, then t_b = T_bᵀ v_b inwards
+        x[90 + 48 + 2 * j], x[91 + 48 + 2 * j] = t0, t1
+        for body in range(3, -1, -1):
+            axes_in, axes_out = joint_axes[j, body], joint_axes[j, body + 1]
+            r_in, r_out = joint_origins[j, body], joint_origins[j, body + 1]
+            for c in range(3):
+                v[c] = h[j, body, c] + axes_out[c, 0] * t0 + axes_out[c, 1] * t1
+            d0, d1, d2 = r_in[0] - r_out[0], r_in[1] - r_out[1], r_in[2] - r_out[2]
+            f0, f1, f2 = z[j, 0], z[j, 1], z[j, 2]
+            v[0] -= d1 * f2 - d2 * f1          # − d_b × f_6
+            v[1] -= d2 * f0 - d0 * f2
+            v[2] -= d0 * f1 - d1 * f0
+            t0, t1 = project(axes_in, v, 0), project(axes_in, v, 1)
+            x[90 + 12 * body + 2 * j], x[91 + 12 * body + 2 * j] = t0, t1
         if exact:
             x[150 + j] = axial[j]
 
@@ -735,8 +787,9 @@ def solve_rows(inputs, orientation_kind, base_frames, base_points, platform_fram
         counters = np.zeros(COUNTERS, dtype=np.int64)
         history = np.zeros((3, n))
         joint_origins, joint_axes = np.empty((N_LEGS, 5, 3)), np.empty((N_LEGS, 5, 3, 3))
-        leg_lu, leg_pivots = np.empty((N_LEGS, 13, 13)), np.empty((N_LEGS, 13), np.int64)
-        leg_n = np.empty((N_LEGS, 13))
+        leg_lu = np.empty((N_LEGS, LEG_UNKNOWNS, LEG_UNKNOWNS))
+        leg_pivots = np.empty((N_LEGS, LEG_UNKNOWNS), np.int64)
+        leg_n = np.empty((N_LEGS, LEG_UNKNOWNS))
         platform_lu, platform_pivots = np.empty((6, 6)), np.empty(6, np.int64)
         data, rhs = np.empty(nnz), np.empty(n)
         out, stats = np.zeros(MOTION_SIZE + 6 + n), np.zeros(2)
