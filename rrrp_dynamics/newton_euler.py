@@ -614,8 +614,10 @@ def solve_gmres(indptr, indices, data, rhs, b_norm, exact, rtol, counters, histo
 
     GMRES stops on its error estimate; the true residual is checked too.  The
     preconditioner is refactorised at this A when GMRES did not converge or missed the
-    residual (and GMRES continues once), or when it has aged: when the iterations beyond the
-    fewest since the last refactorisation add up to PRECONDITIONER_EXCESS_ITERATIONS.
+    residual (and GMRES continues once), and at the next setpoint's A, before its solve,
+    when it has aged: when the iterations beyond the fewest since the last refactorisation
+    add up to PRECONDITIONER_EXCESS_ITERATIONS (an M of the A it preconditions leaves GMRES
+    one iteration, where one of this A would still leave the next setpoint two or three).
     """
     if not counters[PRECONDITIONED]:
         status = refresh_preconditioner(rot, org, counters, joint_origins, joint_axes,
@@ -635,15 +637,15 @@ def solve_gmres(indptr, indices, data, rhs, b_norm, exact, rtol, counters, histo
         good = converged and residual <= rtol
         counters[FEWEST] = min(counters[FEWEST], count)
         counters[EXCESS] += count - counters[FEWEST]
-        if good and counters[EXCESS] < PRECONDITIONER_EXCESS_ITERATIONS:
+        if good:
+            if counters[EXCESS] >= PRECONDITIONER_EXCESS_ITERATIONS:
+                counters[PRECONDITIONED] = 0      # aged: refactorise at the next A
             break
         status = refresh_preconditioner(rot, org, counters, joint_origins, joint_axes,
                                         leg_lu, leg_pivots, leg_n, platform_lu,
                                         platform_pivots)
         if status != OK:
             return status, iterations, residual
-        if good:
-            break
         for i in range(len(x)):
             x0[i] = x[i]
     return OK, iterations, residual
