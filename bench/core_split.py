@@ -10,8 +10,8 @@ point's motion, A and b.  Then each stage's kernels run alone over all the point
 compiled loop (one Python call a stage, the best of ``--repeats``), on those stored values:
 
   inputs          validation, quaternion → R (``rotation_from_inputs``)
-  IK              ``setpoint_kinematics`` without the motion, each point warm-started from
-                  the previous one's solution and its inverse Jacobians, as in the pipeline
+  IK              ``setpoint_kinematics`` without the motion, each point warm-started as in
+                  the pipeline: the extrapolated last solutions, the last inverse Jacobians
   leg Jacobians   J, J⁻¹ and condition number of the six legs at the solution
   motion          the whole ``setpoint_kinematics`` less the IK: leg Jacobians, the actuator
                   Jacobian and its condition, joint rates/accelerations, link motion
@@ -59,14 +59,14 @@ def trajectory(points, seed=2026):
 @njit
 def record(inputs, model, stream, outs, datas, rhss):
     """Run ``setpoint`` along the rows, keeping each row's out, A and b."""
-    (q_warm, inverse_warm, counters, history, joint_origins, joint_axes, leg_lu, leg_pivots,
-     leg_n, platform_lu, platform_pivots, data, rhs) = stream
+    (q_warm, inverse_warm, q_history, counters, history, joint_origins, joint_axes, leg_lu,
+     leg_pivots, leg_n, platform_lu, platform_pivots, data, rhs) = stream
     stats, info = np.zeros(2), np.zeros(kin.INFO_SIZE + 1)
     total = 0
     for row in range(len(inputs)):
-        status = ne.setpoint(inputs[row], 0, *model, q_warm, inverse_warm, counters, history,
-                             joint_origins, joint_axes, leg_lu, leg_pivots, leg_n,
-                             platform_lu, platform_pivots, data, rhs, outs[row],
+        status = ne.setpoint(inputs[row], 0, *model, q_warm, inverse_warm, q_history,
+                             counters, history, joint_origins, joint_axes, leg_lu, leg_pivots,
+                             leg_n, platform_lu, platform_pivots, data, rhs, outs[row],
                              kin.motion_views(outs[row]), stats, info)
         if status != 0:
             return -status
@@ -79,12 +79,12 @@ def record(inputs, model, stream, outs, datas, rhss):
 @njit
 def whole(inputs, model, stream, out):
     """Run the whole ``setpoint`` kernel along the rows (one stream)."""
-    (q_warm, inverse_warm, counters, history, joint_origins, joint_axes, leg_lu, leg_pivots,
-     leg_n, platform_lu, platform_pivots, data, rhs) = stream
+    (q_warm, inverse_warm, q_history, counters, history, joint_origins, joint_axes, leg_lu,
+     leg_pivots, leg_n, platform_lu, platform_pivots, data, rhs) = stream
     stats, info = np.zeros(2), np.zeros(kin.INFO_SIZE + 1)
     motion = kin.motion_views(out)
     for row in range(len(inputs)):
-        ne.setpoint(inputs[row], 0, *model, q_warm, inverse_warm, counters, history,
+        ne.setpoint(inputs[row], 0, *model, q_warm, inverse_warm, q_history, counters, history,
                     joint_origins, joint_axes, leg_lu, leg_pivots, leg_n, platform_lu,
                     platform_pivots, data, rhs, out, motion, stats, info)
     return counters[ne.FACTORISATIONS]
@@ -115,15 +115,16 @@ def stage_kinematics(inputs, outs, inverses, constants, motion_wanted, out):
     """
     Run setpoint_kinematics on every row, warm-started as in the pipeline.
 
-    Each row starts at the previous row's solution and its inverse Jacobians (stored);
-    returns the sum of the IK steps (the leg that needs most).
+    Each row starts at the extrapolation of the last three rows' solutions (stored), with
+    the previous row's inverse Jacobians; returns the sum of the IK steps (the leg that needs
+    most).
     """
     q, jac_inv = np.empty((N_LEGS, 6)), np.empty((N_LEGS, 6, 6))
     rotation, info = np.empty((3, 3)), np.zeros(kin.INFO_SIZE)
     motion = kin.motion_views(out)
     steps = 0
-    for row in range(1, len(inputs)):
-        q[:, :] = kin.motion_views(outs[row - 1])[0]
+    for row in range(3, len(inputs)):
+        ne.warm_start(outs[row - 3:row, :36], 3, q.reshape(36))
         jac_inv[:, :, :] = inverses[row - 1]
         ne.rotation_from_inputs(inputs[row], 0, rotation, info)
         kin.setpoint_kinematics(inputs[row, 0:3], rotation, inputs[row, 12:18],
@@ -138,8 +139,8 @@ def stage_warm_copies(outs, inverses):
     """Copy the warm starts as stage_kinematics does (to subtract from it)."""
     q, jac_inv = np.empty((N_LEGS, 6)), np.empty((N_LEGS, 6, 6))
     total = 0.0
-    for row in range(1, len(outs)):
-        q[:, :] = kin.motion_views(outs[row - 1])[0]
+    for row in range(3, len(outs)):
+        ne.warm_start(outs[row - 3:row, :36], 3, q.reshape(36))
         jac_inv[:, :, :] = inverses[row - 1]
         total += q[0, 0] + jac_inv[0, 0, 0]
     return total
@@ -297,7 +298,7 @@ def fresh_stream(dyn):
     """Return a fresh copy of an InverseDynamics' stream arrays (warm starts forgotten)."""
     stream = tuple(a.copy() for a in dyn._stream)
     stream[0][:] = dyn.model.q_home
-    stream[2][:] = 0
+    stream[3][:] = 0
     return stream
 
 
@@ -367,7 +368,7 @@ def main():
         print(f'  {name:<40} {value:7.2f}')
     ik_steps = results['IK (with inputs)']
     iterations, factorisations = results['GMRES (solve_gmres + finish)']
-    print(f'\nIK Newton steps (the leg that needs most) {ik_steps / (n - 1):.2f} a point; GMRES '
+    print(f'\nIK Newton steps (the leg that needs most) {ik_steps / (n - 3):.2f} a point; GMRES '
           f'{iterations / n:.2f} iterations and {factorisations / n:.3f} factorisations a '
           'point')
     derived = {

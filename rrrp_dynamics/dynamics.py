@@ -189,8 +189,10 @@ class InverseDynamics:
                                 np.zeros((N_LEGS, ne.LEG_UNKNOWNS)), np.zeros((6, 6)),
                                 np.zeros(6, dtype=np.int64))
         self._rhs = np.zeros(self.size)
-        self._stream = ((self.kinematics.warm, self.kinematics.warm_inverse, self._counters,
-                         self._history) + self._preconditioner + (self._data, self._rhs))
+        self._q_history = np.zeros((3, N_LEGS * 6))       # the last IK solutions, flat
+        self._stream = ((self.kinematics.warm, self.kinematics.warm_inverse, self._q_history,
+                         self._counters, self._history) + self._preconditioner
+                        + (self._data, self._rhs))
         self._out_size = MOTION_SIZE + 6 + self.size      # motion, actuator forces, x
         self._inputs = np.zeros(ne.INPUT_SIZE)
         self._stats = np.zeros(2)
@@ -200,7 +202,7 @@ class InverseDynamics:
     def reset(self):
         """Forget warm starts: the next setpoint starts IK at q_home and GMRES at x = 0."""
         self.kinematics.reset()
-        self._counters[:] = 0          # incl. the warm inverse Jacobians (HAVE_INVERSE)
+        self._counters[:] = 0          # incl. the warm inverse Jacobians and the IK history
 
     rtol = _setting(0, 'The required relative residual ‖Ax − b‖/‖b‖ (settable between '
                        'setpoints).')

@@ -35,6 +35,9 @@ IK_TOLERANCE = 1e-12
 IK_MAX_ITERATIONS = 30
 #: Largest Newton step (rad for revolutes, m for the screw) before the step is shortened.
 IK_MAX_STEP = (0.3, 0.03)
+#: A stream's IK starts from the extrapolation of its last solutions when that is within
+#: this of the last solution in every joint (rad, m), else from the last solution.
+IK_EXTRAPOLATION_LIMIT = (0.01, 0.001)
 #: A leg (or the platform) whose scaled condition number exceeds this is singular.
 SINGULARITY_CONDITION = 1e6
 
@@ -238,6 +241,17 @@ def leg_inverse(q, target_r, target_o, base_frame, base_point, base_offset, plat
             q[i] += step[i] / ratio
         leg_frames(q, base_frame, base_point, base_offset, platform_offset, rot, org)
     return IK_NOT_CONVERGED, IK_MAX_ITERATIONS, math.inf
+
+
+@njit(**_COMPILE)
+def within_extrapolation_limit(q, q_last):
+    """Whether every joint of q is within IK_EXTRAPOLATION_LIMIT of q_last."""
+    for j in range(q.shape[0]):
+        for i in range(6):
+            limit = IK_EXTRAPOLATION_LIMIT[1 if i == ACTUATED_JOINT else 0]
+            if not abs(q[j, i] - q_last[j, i]) <= limit:
+                return False
+    return True
 
 
 @njit(**_COMPILE)

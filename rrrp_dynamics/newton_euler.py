@@ -31,8 +31,8 @@ import numba
 from numba import njit, prange
 import numpy as np
 
-from .kinematics import (ACTUATED_JOINT, entry, MODEL_SIGNATURE, MOTION_SIZE, motion_views, OK,
-                         setpoint_kinematics)
+from .kinematics import (ACTUATED_JOINT, entry, MODEL_SIGNATURE, MOTION_OFFSETS, MOTION_SIZE,
+                         motion_views, OK, setpoint_kinematics, within_extrapolation_limit)
 from .model import N_LEGS
 from .rotation import QUATERNION_NORM_TOLERANCE, unit_quaternion_to_matrix
 
@@ -69,8 +69,9 @@ LEG_UNKNOWNS = 5
 PRECONDITIONER_EXCESS_ITERATIONS = 4
 GMRES_MAX_ITERATIONS = 60
 # counters (int64) of a stream: solutions in the history, preconditioner valid, fewest and
-# excess iterations since its factorisation, factorisations so far, warm inverse Jacobians.
-HISTORY, PRECONDITIONED, FEWEST, EXCESS, FACTORISATIONS, HAVE_INVERSE = range(6)
+# excess iterations since its factorisation, factorisations so far, warm inverse Jacobians,
+# IK solutions in the joint history.
+HISTORY, PRECONDITIONED, FEWEST, EXCESS, FACTORISATIONS, HAVE_INVERSE, Q_HISTORY = range(7)
 COUNTERS = 8
 
 _COMPILE = {'cache': True, 'error_model': 'numpy', 'fastmath': False}
@@ -570,6 +571,24 @@ def warm_start(history, count, x0):
 
 
 @njit(**_COMPILE)
+def remember(history, count, values):
+    """
+    Append values to the last solutions in history.
+
+    Append values to the count last solutions in history (at most three, the oldest
+    first; ``warm_start`` extrapolates them); returns the new count.  Element by element: a
+    copy within history would need a temporary.
+    """
+    if count == 3:
+        for i in range(len(values)):
+            history[0, i], history[1, i], history[2, i] = history[1, i], history[2, i], values[i]
+        return 3
+    for i in range(len(values)):
+        history[count, i] = values[i]
+    return count + 1
+
+
+@njit(**_COMPILE)
 def finish(x, b_norm, residual, iterations, rot, rtol, max_force, counters, history, forces,
            stats, info):
     """
@@ -584,14 +603,8 @@ def finish(x, b_norm, residual, iterations, rot, rtol, max_force, counters, hist
         counters[PRECONDITIONED] = 0
         info[1] = residual
         return SOLVER_NOT_CONVERGED
-    if b_norm:                        # (loops: a copy within history needs a temporary)
-        if counters[HISTORY] == 3:
-            for i in range(len(x)):
-                history[0, i], history[1, i], history[2, i] = history[1, i], history[2, i], x[i]
-        else:
-            for i in range(len(x)):
-                history[counters[HISTORY], i] = x[i]
-            counters[HISTORY] += 1
+    if b_norm:
+        counters[HISTORY] = remember(history, counters[HISTORY], x)
     for j in range(N_LEGS):
         forces[j] = (x[36 + 3 * j] * rot[j, ACTUATED_JOINT, 0, 2]
                      + x[37 + 3 * j] * rot[j, ACTUATED_JOINT, 1, 2]
@@ -669,9 +682,9 @@ def refresh_preconditioner(rot, org, counters, joint_origins, joint_axes, leg_lu
 def setpoint(inputs, orientation_kind, base_frames, base_points, platform_frames,
              platform_points, q_home, com_local, jacobian_scale, inverse_scale, twist_scale,
              lengths, mass, inertia, platform, src, sign, indices, indptr, settings, solver,
-             exact, q_warm, inverse_warm, counters, history, joint_origins, joint_axes, leg_lu,
-             leg_pivots, leg_n, platform_lu, platform_pivots, data, rhs, out, motion, stats,
-             info):
+             exact, q_warm, inverse_warm, q_history, counters, history, joint_origins,
+             joint_axes, leg_lu, leg_pivots, leg_n, platform_lu, platform_pivots, data, rhs,
+             out, motion, stats, info):
     """
     Run the whole pipeline of one setpoint.
 
@@ -679,6 +692,12 @@ def setpoint(inputs, orientation_kind, base_frames, base_points, platform_frames
     actuator forces, into out = [motion (MOTION_LAYOUT), forces (6), x]; motion: the views
     ``motion_views(out)``, made once by the caller.  Returns a status code (OK, or the error
     with figures in info).
+
+    The IK starts from the extrapolation of the last IK solutions (q_history, flat; as
+    GMRES's x0) when that stays within IK_EXTRAPOLATION_LIMIT of the last one: along a
+    1 kHz stream it leaves a pose residual of ~1e-7 instead of ~5e-4 and saves one Newton
+    step a leg; after a jump the IK starts from the last solution (q_warm).  A setpoint the
+    kinematics refuses empties that history.
     """
     rotation = np.empty((3, 3))
     status = rotation_from_inputs(inputs, orientation_kind, rotation, info)
@@ -689,7 +708,10 @@ def setpoint(inputs, orientation_kind, base_frames, base_points, platform_frames
     (q, _, _, rot, org, body_twist, body_twist_rate, com, com_acceleration,
      _) = motion
     forces, x = out[MOTION_SIZE:MOTION_SIZE + 6], out[MOTION_SIZE + 6:]
-    q[:, :] = q_warm
+    q_flat = out[MOTION_OFFSETS[0]:MOTION_OFFSETS[1]]           # q of the motion, flat
+    warm_start(q_history, counters[Q_HISTORY], q_flat)
+    if not within_extrapolation_limit(q, q_warm):
+        q[:, :] = q_warm
     jac_inv = inverse_warm.copy()
     status = setpoint_kinematics(position, rotation, twist, accel, q, jac_inv,
                                  counters[HAVE_INVERSE] != 0, base_frames, base_points,
@@ -697,7 +719,9 @@ def setpoint(inputs, orientation_kind, base_frames, base_points, platform_frames
                                  jacobian_scale, inverse_scale, twist_scale, lengths, True,
                                  motion, info)
     if status != OK:
+        counters[Q_HISTORY] = 0
         return status
+    counters[Q_HISTORY] = remember(q_history, counters[Q_HISTORY], q_flat)
     q_warm[:, :] = q
     inverse_warm[:, :, :] = jac_inv
     counters[HAVE_INVERSE] = 1
@@ -737,22 +761,22 @@ def setpoint(inputs, orientation_kind, base_frames, base_points, platform_frames
 
 _MODEL = (f'{MODEL_SIGNATURE}, {_F1}, {_F2}, {_F1}, {_I1}, {_F1}, {_I1}, {_I1}, {_F1}, '
           'int64, boolean')
-_STREAM = f'{_F2}, {_F3}, {_I1}, {_F2}, {_PRECONDITIONER}, {_F1}, {_F1}'
+_STREAM = f'{_F2}, {_F3}, {_F2}, {_I1}, {_F2}, {_PRECONDITIONER}, {_F1}, {_F1}'
 
 
 @entry(f'int64({_F1}, int64, {_MODEL}, {_STREAM}, {_F1}, {_F1}, {_F1})')
 def solve_setpoint(inputs, orientation_kind, base_frames, base_points, platform_frames,
                    platform_points, q_home, com_local, jacobian_scale, inverse_scale,
                    twist_scale, lengths, mass, inertia, platform, src, sign, indices, indptr,
-                   settings, solver, exact, q_warm, inverse_warm, counters, history,
+                   settings, solver, exact, q_warm, inverse_warm, q_history, counters, history,
                    joint_origins, joint_axes, leg_lu, leg_pivots, leg_n, platform_lu,
                    platform_pivots, data, rhs, out, stats, info):
     """``setpoint`` compiled for the calls from Python (InverseDynamics.solve)."""
     return setpoint(inputs, orientation_kind, base_frames, base_points, platform_frames,
                     platform_points, q_home, com_local, jacobian_scale, inverse_scale,
                     twist_scale, lengths, mass, inertia, platform, src, sign, indices, indptr,
-                    settings, solver, exact, q_warm, inverse_warm, counters, history,
-                    joint_origins, joint_axes, leg_lu, leg_pivots, leg_n, platform_lu,
+                    settings, solver, exact, q_warm, inverse_warm, q_history, counters,
+                    history, joint_origins, joint_axes, leg_lu, leg_pivots, leg_n, platform_lu,
                     platform_pivots, data, rhs, out, motion_views(out), stats, info)
 
 
@@ -786,6 +810,7 @@ def solve_rows(inputs, orientation_kind, base_frames, base_points, platform_fram
     chunks = len(bounds) - 1
     for c in prange(chunks):
         q_warm, inverse_warm = q_home.copy(), np.empty((N_LEGS, 6, 6))
+        q_history = np.empty((3, N_LEGS * 6))
         counters = np.zeros(COUNTERS, dtype=np.int64)
         history = np.zeros((3, n))
         joint_origins, joint_axes = np.empty((N_LEGS, 5, 3)), np.empty((N_LEGS, 5, 3, 3))
@@ -804,9 +829,9 @@ def solve_rows(inputs, orientation_kind, base_frames, base_points, platform_fram
                               platform_frames, platform_points, q_home, com_local,
                               jacobian_scale, inverse_scale, twist_scale, lengths, mass,
                               inertia, platform, src, sign, indices, indptr, settings, solver,
-                              exact, q_warm, inverse_warm, counters, history, joint_origins,
-                              joint_axes, leg_lu, leg_pivots, leg_n, platform_lu,
-                              platform_pivots, data, rhs, out, motion, stats, info)
+                              exact, q_warm, inverse_warm, q_history, counters, history,
+                              joint_origins, joint_axes, leg_lu, leg_pivots, leg_n,
+                              platform_lu, platform_pivots, data, rhs, out, motion, stats, info)
             if status != OK:
                 failed_rows[c] = status
                 info[len(info) - 1] = row
