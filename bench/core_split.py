@@ -23,8 +23,10 @@ compiled loop (one Python call a stage, the best of ``--repeats``), on those sto
                   refactorisations included), then ``finish``
   residual        ``relative_residual``; ``finish`` alone
 
-then the whole ``setpoint`` kernel along the points (gmres and block) and ``solve_batch``
-on one thread, for the sum.  Iterations, factorisations and IK steps are counted.
+then the whole ``setpoint`` kernel along the points (gmres and block), for the sum.
+Iterations, factorisations and IK steps are counted.  Last, ``solve_batch`` of the points
+with one and with two threads (median and best of ``--repeats``); ``--batch-only`` prints
+only that (public API only: it runs on any checkout, for a before/after in one run).
 """
 import argparse
 import time
@@ -302,13 +304,42 @@ def fresh_stream(dyn):
     return stream
 
 
+def print_batch_times(inputs, repeats):
+    """Print solve_batch's wall time on the rows, gmres and block, one and two threads."""
+    columns = (inputs[:, 0:3], inputs[:, 3:7], inputs[:, 12:18], inputs[:, 18:24],
+               inputs[:, 24:30])
+    threads = numba.get_num_threads()
+    print(f'\nsolve_batch of {len(inputs)} points, median / best of {repeats} (ms):')
+    try:
+        for solver in ('gmres', 'block'):
+            dyn = InverseDynamics(solver=solver)
+            for count in (1, 2):
+                numba.set_num_threads(min(count, numba.config.NUMBA_NUM_THREADS))
+                dyn.solve_batch(*columns)
+                times = []
+                for _ in range(repeats):
+                    start = time.perf_counter()
+                    result = dyn.solve_batch(*columns)
+                    times.append(1e3 * (time.perf_counter() - start))
+                print(f'  {solver:<6} {numba.get_num_threads()} thread(s) '
+                      f'{np.median(times):6.1f} / {min(times):6.1f}   solver iterations a point '
+                      f'{np.mean(result.solver_iterations):.2f}')
+    finally:
+        numba.set_num_threads(threads)
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.strip().split('\n')[0])
     parser.add_argument('--points', type=int, default=1000)
     parser.add_argument('--repeats', type=int, default=15)
+    parser.add_argument('--batch-only', action='store_true',
+                        help='print only the solve_batch times (public API)')
     args = parser.parse_args()
-    numba.set_num_threads(1)
     inputs = trajectory(args.points)
+    if args.batch_only:
+        print_batch_times(inputs, args.repeats)
+        return
+    numba.set_num_threads(1)
     n = args.points
     gmres, block = InverseDynamics(), InverseDynamics(solver='block')
     model, size = gmres._model_arrays, gmres.size
@@ -355,13 +386,6 @@ def main():
                       for _ in range(args.repeats))
     whole_block = min(best(lambda: whole(inputs, block_model, fresh_stream(block), out), 1)[0]
                       for _ in range(args.repeats))
-    batch = {}
-    positions, quaternions = inputs[:, 0:3], inputs[:, 3:7]
-    twists, accels, wrenches = inputs[:, 12:18], inputs[:, 18:24], inputs[:, 24:30]
-    for dyn in (gmres, block):
-        dyn.solve_batch(positions, quaternions, twists, accels, wrenches)
-        batch[dyn.solver] = best(dyn.solve_batch, args.repeats, positions, quaternions, twists,
-                                 accels, wrenches)[0]
     us = {name: 1e6 * t / n for name, t in times.items()}
     print(f'\nµs per point, best of {args.repeats} (one thread)')
     for name, value in us.items():
@@ -386,8 +410,7 @@ def main():
         print(f'  {name:<40} {value:7.2f}')
     print(f'\nwhole setpoint kernel along the points: gmres {1e6 * whole_gmres / n:.2f}, '
           f'block {1e6 * whole_block / n:.2f} µs a point')
-    print(f'solve_batch, one thread: gmres {1e3 * batch["gmres"]:.1f} ms, block '
-          f'{1e3 * batch["block"]:.1f} ms for {n} points')
+    print_batch_times(inputs, args.repeats)
 
 
 if __name__ == '__main__':
