@@ -193,6 +193,7 @@ class InverseDynamics:
         self._stream = ((self.kinematics.warm, self.kinematics.warm_inverse, self._q_history,
                          self._counters, self._history) + self._preconditioner
                         + (self._data, self._rhs))
+        self._kernel_arguments = self._model_arrays + self._stream
         self._out_size = MOTION_SIZE + 6 + self.size      # motion, actuator forces, x
         self._inputs = np.zeros(ne.INPUT_SIZE)
         self._stats = np.zeros(2)
@@ -306,8 +307,7 @@ class InverseDynamics:
         kind = _put_orientation(inputs, orientation)
         out = np.empty(self._out_size)
         kernel = ne.solve_setpoint.compiled()
-        status = kernel(inputs, kind, *self._model_arrays, *self._stream, out, self._stats,
-                        self._info)
+        status = kernel(inputs, kind, *self._kernel_arguments, out, self._stats, self._info)
         if status == ne.NEEDS_FACTORISATION:
             status = self._solve_direct(out)
         if status != ne.OK:
@@ -507,6 +507,9 @@ def _put_orientation(inputs, orientation):
 
 def _vector(value, size, name, batch=None):
     """Return a float array of shape (size,), or (N, size) with batch=N (True: any N)."""
+    if (batch is None and type(value) is np.ndarray and value.dtype == np.float64
+            and value.shape == (size,)):
+        return value                   # the usual case of a stream, without a conversion
     arr = _floats(value, name)
     if batch is None:
         expected_ok = arr.shape == (size,)
