@@ -184,13 +184,16 @@ class InverseDynamics:
         self._counters = np.zeros(ne.COUNTERS, dtype=np.int64)
         self._history = np.zeros((3, self.size))
         self._preconditioner = (np.zeros((N_LEGS, 5, 3)), np.zeros((N_LEGS, 5, 3, 3)),
-                                np.zeros((N_LEGS, 13, 13)),
-                                np.zeros((N_LEGS, 13), dtype=np.int64),
-                                np.zeros((N_LEGS, 13)), np.zeros((6, 6)),
+                                np.zeros((N_LEGS, ne.LEG_UNKNOWNS, ne.LEG_UNKNOWNS)),
+                                np.zeros((N_LEGS, ne.LEG_UNKNOWNS), dtype=np.int64),
+                                np.zeros((N_LEGS, ne.LEG_UNKNOWNS)), np.zeros((6, 6)),
                                 np.zeros(6, dtype=np.int64))
         self._rhs = np.zeros(self.size)
-        self._stream = ((self.kinematics.warm, self.kinematics.warm_inverse, self._counters,
-                         self._history) + self._preconditioner + (self._data, self._rhs))
+        self._q_history = np.zeros((3, N_LEGS * 6))       # the last IK solutions, flat
+        self._stream = ((self.kinematics.warm, self.kinematics.warm_inverse, self._q_history,
+                         self._counters, self._history) + self._preconditioner
+                        + (self._data, self._rhs))
+        self._kernel_arguments = self._model_arrays + self._stream
         self._out_size = MOTION_SIZE + 6 + self.size      # motion, actuator forces, x
         self._inputs = np.zeros(ne.INPUT_SIZE)
         self._stats = np.zeros(2)
@@ -200,7 +203,7 @@ class InverseDynamics:
     def reset(self):
         """Forget warm starts: the next setpoint starts IK at q_home and GMRES at x = 0."""
         self.kinematics.reset()
-        self._counters[:] = 0          # incl. the warm inverse Jacobians (HAVE_INVERSE)
+        self._counters[:] = 0          # incl. the warm inverse Jacobians and the IK history
 
     rtol = _setting(0, 'The required relative residual ‖Ax − b‖/‖b‖ (settable between '
                        'setpoints).')
@@ -304,8 +307,7 @@ class InverseDynamics:
         kind = _put_orientation(inputs, orientation)
         out = np.empty(self._out_size)
         kernel = ne.solve_setpoint.compiled()
-        status = kernel(inputs, kind, *self._model_arrays, *self._stream, out, self._stats,
-                        self._info)
+        status = kernel(inputs, kind, *self._kernel_arguments, out, self._stats, self._info)
         if status == ne.NEEDS_FACTORISATION:
             status = self._solve_direct(out)
         if status != ne.OK:
@@ -505,6 +507,9 @@ def _put_orientation(inputs, orientation):
 
 def _vector(value, size, name, batch=None):
     """Return a float array of shape (size,), or (N, size) with batch=N (True: any N)."""
+    if (batch is None and type(value) is np.ndarray and value.dtype == np.float64
+            and value.shape == (size,)):
+        return value                   # the usual case of a stream, without a conversion
     arr = _floats(value, name)
     if batch is None:
         expected_ok = arr.shape == (size,)

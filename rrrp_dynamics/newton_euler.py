@@ -31,8 +31,8 @@ import numba
 from numba import njit, prange
 import numpy as np
 
-from .kinematics import (ACTUATED_JOINT, entry, MODEL_SIGNATURE, MOTION_SIZE, motion_views, OK,
-                         setpoint_kinematics)
+from .kinematics import (ACTUATED_JOINT, entry, MODEL_SIGNATURE, MOTION_OFFSETS, MOTION_SIZE,
+                         motion_views, OK, setpoint_kinematics, within_extrapolation_limit)
 from .model import N_LEGS
 from .rotation import QUATERNION_NORM_TOLERANCE, unit_quaternion_to_matrix
 
@@ -62,13 +62,16 @@ FINITE_FIELDS = tuple((start, stop) for name, start, stop in INPUT_FIELDS
 JOINT_FRAMES = (0, 1, 3, 4, 5)
 #: The first link of each body of a leg (L2 and L3 form the body L_s, paper Eq. 17).
 BODY_LINKS = (0, 1, 3, 4)
+#: Unknowns of a leg left by the block elimination: f_6 and (τ_6x, τ_6y) (block_factor).
+LEG_UNKNOWNS = 5
 #: The preconditioner is refactorised at the current A once GMRES has needed this many
 #: iterations beyond the fewest since the last refactorisation, in total.
 PRECONDITIONER_EXCESS_ITERATIONS = 4
 GMRES_MAX_ITERATIONS = 60
 # counters (int64) of a stream: solutions in the history, preconditioner valid, fewest and
-# excess iterations since its factorisation, factorisations so far, warm inverse Jacobians.
-HISTORY, PRECONDITIONED, FEWEST, EXCESS, FACTORISATIONS, HAVE_INVERSE = range(6)
+# excess iterations since its factorisation, factorisations so far, warm inverse Jacobians,
+# IK solutions in the joint history.
+HISTORY, PRECONDITIONED, FEWEST, EXCESS, FACTORISATIONS, HAVE_INVERSE, Q_HISTORY = range(7)
 COUNTERS = 8
 
 _COMPILE = {'cache': True, 'error_model': 'numpy', 'fastmath': False}
@@ -160,7 +163,8 @@ def right_hand_side(position, rotation, twist, accel, wrench, gravity, mass, ine
                 inertial[c] = mass[link] * (com_acceleration[j, link, c] - gravity[c])
             euler_term(rot[j, link], inertia[link], body_twist[j, link, 3:],
                        body_twist_rate[j, link, 3:], euler)
-            moment[:] = euler                                    # about O_B: N + r̃_B,C·G
+            for c in range(3):                                   # about O_B: N + r̃_B,C·G
+                moment[c] = euler[c]
             cross_add(com[j, link], inertial, 1.0, moment)
             for c in range(3):
                 b[18 * body + 3 * j + c] += inertial[c]
@@ -191,7 +195,8 @@ def right_hand_side(position, rotation, twist, accel, wrench, gravity, mass, ine
         mp_euler[a] -= wrench[3 + a]
     cross_add(lever, mp_inertial, 1.0, mp_euler)
     cross_add(position, wrench[:3], -1.0, mp_euler)
-    b[147:150] = mp_euler
+    for a in range(3):
+        b[147 + a] = mp_euler[a]
 
 
 @njit(**_COMPILE)
@@ -285,26 +290,35 @@ def lu_solve(lu, pivots, v):
 @njit(**_COMPILE)
 def joint_geometry(rot, org, joint_origins, joint_axes):
     """r_k and R_k of the five joints that carry unknowns, for the block elimination."""
-    for j in range(N_LEGS):
+    for j in range(N_LEGS):             # (element by element: 30 slice copies cost ~1 µs)
         for k in range(5):
-            joint_origins[j, k, :] = org[j, JOINT_FRAMES[k]]
-            joint_axes[j, k, :, :] = rot[j, JOINT_FRAMES[k]]
+            frame = JOINT_FRAMES[k]
+            for c in range(3):
+                joint_origins[j, k, c] = org[j, frame, c]
+                for axis in range(3):
+                    joint_axes[j, k, c, axis] = rot[j, frame, c, axis]
 
 
 @njit(**_COMPILE)
-def platform_rows(r6, axes6, y, out):
+def platform_rows(r6, axes6, z, out):
     """
     Add one leg's terms of the platform's six rows.
 
-    out += the platform's six rows of one leg's unknowns y = (f_6, t_1 … t_6):
+    out += the platform's six rows of one leg's reduced unknowns z = (f_6, t_6):
     (f_6, r_6 × f_6 + X_6 t_6x + Y_6 t_6y).
     """
     for c in range(3):
-        out[c] += y[c]
-        out[3 + c] += axes6[c, 0] * y[11] + axes6[c, 1] * y[12]
-    out[3] += r6[1] * y[2] - r6[2] * y[1]
-    out[4] += r6[2] * y[0] - r6[0] * y[2]
-    out[5] += r6[0] * y[1] - r6[1] * y[0]
+        out[c] += z[c]
+        out[3 + c] += axes6[c, 0] * z[3] + axes6[c, 1] * z[4]
+    out[3] += r6[1] * z[2] - r6[2] * z[1]
+    out[4] += r6[2] * z[0] - r6[0] * z[2]
+    out[5] += r6[0] * z[1] - r6[1] * z[0]
+
+
+@njit(**_COMPILE)
+def project(axes, v, axis):
+    """Return the component of v along column axis (0: X, 1: Y, 2: Z) of a joint frame."""
+    return axes[0, axis] * v[0] + axes[1, axis] * v[1] + axes[2, axis] * v[2]
 
 
 @njit(**_COMPILE)
@@ -316,37 +330,60 @@ def block_factor(joint_origins, joint_axes, leg_lu, leg_pivots, leg_n, platform_
     Factorise the block elimination of A at this geometry; returns a status.
 
     The Newton rows chain the joint forces of a leg: f_k = f_6 + g_k with g_k the sum of
-    the Newton terms of the bodies from joint k to the platform.  The Euler rows then hold
-    f_6 and the moment components t_1…t_6 (13 unknowns, 12 rows); with the row Z_4·f_4 = s
-    the leg's system K is square, and its solution is u + s·n, n = K⁻¹ e_13.  The
-    platform's six rows are then a 6×6 system S for the six actuator forces s.
+    the Newton terms of the bodies from joint k to the platform.  Indexing the joints
+    k = 0…4 (joints 1, 2, 4, 5, 6) and the bodies b = 0…3 (between joints b and b + 1), the
+    Euler rows of body b then read d_b × f_6 + T_b t_b − T_(b+1) t_(b+1) = h_b, with
+    d_b = r_b − r_(b+1), T_k = (X_k Y_k) and t_k = (τ_kx, τ_ky).  T_k has orthonormal
+    columns and Z_k is normal to both, so body b gives t_b = T_bᵀ v_b and Z_b·v_b = 0 with
+    v_b = h_b − d_b × f_6 + T_(b+1) t_(b+1).  Eliminated from the platform joint inwards,
+    every t_b is affine in z = (f_6, t_(k=4)); the four rows Z_b·v_b = 0 and the screw's
+    Z·f_6 = s − Z·g (Z, g of joint 4) are a 5×5 system R z = ρ (leg_lu: its LU costs
+    ~0.1 µs, the 13×13 one of the whole leg system ~0.75 µs), solved by u + s·n,
+    n = R⁻¹ e_5 (leg_n).  The platform's six rows are then a 6×6 system S for the six
+    actuator forces s.
     """
     platform_lu[:, :] = 0.0
     column = np.zeros(6)
+    gain = np.empty((3, 5))                    # ∂v_b/∂z
+    moment_gain = np.empty((2, 5))             # ∂t_(b+1)/∂z, then ∂t_b/∂z
     for j in range(N_LEGS):
-        k = leg_lu[j]
-        k[:, :] = 0.0
-        for body in range(4):                  # Euler rows of body (joints body, body+1)
+        reduced = leg_lu[j]
+        for axis in range(2):                  # t_6 = (z_3, z_4)
+            for col in range(LEG_UNKNOWNS):
+                moment_gain[axis, col] = 1.0 if col == 3 + axis else 0.0
+        for body in range(3, -1, -1):
+            axes_in, axes_out = joint_axes[j, body], joint_axes[j, body + 1]
+            for c in range(3):                 # T_(b+1) ∂t_(b+1)/∂z
+                for col in range(LEG_UNKNOWNS):
+                    gain[c, col] = (axes_out[c, 0] * moment_gain[0, col]
+                                    + axes_out[c, 1] * moment_gain[1, col])
             r_in, r_out = joint_origins[j, body], joint_origins[j, body + 1]
             d0, d1, d2 = r_in[0] - r_out[0], r_in[1] - r_out[1], r_in[2] - r_out[2]
-            row = 3 * body                     # (r_in − r_out) × f_6
-            k[row, 1], k[row, 2] = -d2, d1
-            k[row + 1, 0], k[row + 1, 2] = d2, -d0
-            k[row + 2, 0], k[row + 2, 1] = -d1, d0
-            for c in range(3):                 # + T_in t_in − T_out t_out
-                for axis in range(2):
-                    k[row + c, 3 + 2 * body + axis] = joint_axes[j, body, c, axis]
-                    k[row + c, 5 + 2 * body + axis] = -joint_axes[j, body + 1, c, axis]
-        for c in range(3):                     # Z_4·f_6 (= s − Z_4·g_4)
-            k[12, c] = joint_axes[j, 2, c, 2]
-        if not lu_factor(k, leg_pivots[j]):
+            gain[0, 1] += d2                   # − d_b × f_6
+            gain[0, 2] -= d1
+            gain[1, 0] -= d2
+            gain[1, 2] += d0
+            gain[2, 0] += d1
+            gain[2, 1] -= d0
+            for col in range(LEG_UNKNOWNS):
+                g0, g1, g2 = gain[0, col], gain[1, col], gain[2, col]
+                for axis in range(3):          # Z_b·v_b = 0; t_b = T_bᵀ v_b
+                    value = axes_in[0, axis] * g0 + axes_in[1, axis] * g1 + axes_in[2, axis] * g2
+                    if axis == 2:
+                        reduced[body, col] = value
+                    else:
+                        moment_gain[axis, col] = value
+        for col in range(LEG_UNKNOWNS):        # Z_4·f_6 (= s − Z_4·g_4)
+            reduced[4, col] = joint_axes[j, 2, col, 2] if col < 3 else 0.0
+        if not lu_factor(reduced, leg_pivots[j]):
             return LEG_BLOCK_SINGULAR
         leg_n[j, :] = 0.0
-        leg_n[j, 12] = 1.0
-        lu_solve(k, leg_pivots[j], leg_n[j])
+        leg_n[j, 4] = 1.0
+        lu_solve(reduced, leg_pivots[j], leg_n[j])
         column[:] = 0.0
         platform_rows(joint_origins[j, 4], joint_axes[j, 4], leg_n[j], column)
-        platform_lu[:, j] = column
+        for c in range(6):
+            platform_lu[c, j] = column[c]
     if not lu_factor(platform_lu, platform_pivots):
         return PLATFORM_BLOCK_SINGULAR
     return OK
@@ -356,41 +393,62 @@ def block_factor(joint_origins, joint_axes, leg_lu, leg_pivots, leg_n, platform_
 def block_apply(joint_origins, joint_axes, leg_lu, leg_pivots, leg_n, platform_lu,
                 platform_pivots, exact, rhs, x):
     """Set x = A⁻¹·rhs for the A that block_factor factorised (see there)."""
-    u = np.empty((N_LEGS, 13))
+    z = np.empty((N_LEGS, LEG_UNKNOWNS))
     g = np.zeros((N_LEGS, 5, 3))
+    h = np.empty((N_LEGS, 4, 3))
     target = np.zeros(6)
     axial = np.zeros(N_LEGS)
+    v = np.empty(3)
     for j in range(N_LEGS):
         for body in range(3, -1, -1):          # g_k = Σ_{bodies ≥ k} Newton terms
             for c in range(3):
                 g[j, body, c] = g[j, body + 1, c] + rhs[18 * body + 3 * j + c]
         for body in range(4):                  # h_b = N_b − r_b × g_b + r_(b+1) × g_(b+1)
-            h = u[j, 3 * body:3 * body + 3]
             for c in range(3):
-                h[c] = rhs[75 + 18 * body + 3 * j + c]
-            cross_add(joint_origins[j, body], g[j, body], -1.0, h)
-            cross_add(joint_origins[j, body + 1], g[j, body + 1], 1.0, h)
+                h[j, body, c] = rhs[75 + 18 * body + 3 * j + c]
+            cross_add(joint_origins[j, body], g[j, body], -1.0, h[j, body])
+            cross_add(joint_origins[j, body + 1], g[j, body + 1], 1.0, h[j, body])
         z4 = joint_axes[j, 2, :, 2]
         if exact:                              # τ_4jz: −Z_4 τ_4jz in L_s, +Z_4 τ_4jz in L4
             axial[j] = -rhs[150 + j]
             for c in range(3):
-                u[j, 3 + c] += axial[j] * z4[c]
-                u[j, 6 + c] -= axial[j] * z4[c]
-        u[j, 12] = -(z4[0] * g[j, 2, 0] + z4[1] * g[j, 2, 1] + z4[2] * g[j, 2, 2])
-        lu_solve(leg_lu[j], leg_pivots[j], u[j])
-        platform_rows(joint_origins[j, 4], joint_axes[j, 4], u[j], target)
+                h[j, 1, c] += axial[j] * z4[c]
+                h[j, 2, c] -= axial[j] * z4[c]
+        t0 = t1 = 0.0                          # ρ: v_b and t_b at z = 0, inwards
+        for body in range(3, -1, -1):
+            axes_in, axes_out = joint_axes[j, body], joint_axes[j, body + 1]
+            for c in range(3):
+                v[c] = h[j, body, c] + axes_out[c, 0] * t0 + axes_out[c, 1] * t1
+            z[j, body] = -project(axes_in, v, 2)
+            t0, t1 = project(axes_in, v, 0), project(axes_in, v, 1)
+        z[j, 4] = -(z4[0] * g[j, 2, 0] + z4[1] * g[j, 2, 1] + z4[2] * g[j, 2, 2])
+        lu_solve(leg_lu[j], leg_pivots[j], z[j])
+        platform_rows(joint_origins[j, 4], joint_axes[j, 4], z[j], target)
     for c in range(3):                         # S s = b_platform − Σ platform(u_j)
         target[c] = rhs[72 + c] - target[c]
         target[3 + c] = rhs[147 + c] - target[3 + c]
     lu_solve(platform_lu, platform_pivots, target)
     for j in range(N_LEGS):
         s = target[j]
-        for k in range(5):                     # f_k = f_6 + g_k, y = u + s n
+        for i in range(LEG_UNKNOWNS):          # z = u + s n
+            z[j, i] += s * leg_n[j, i]
+        for k in range(5):                     # f_k = f_6 + g_k
             for c in range(3):
-                x[18 * k + 3 * j + c] = u[j, c] + s * leg_n[j, c] + g[j, k, c]
-            for axis in range(2):
-                i = 3 + 2 * k + axis
-                x[90 + 12 * k + 2 * j + axis] = u[j, i] + s * leg_n[j, i]
+                x[18 * k + 3 * j + c] = z[j, c] + g[j, k, c]
+        t0, t1 = z[j, 3], z[j, 4]              # t_6, then t_b = T_bᵀ v_b inwards
+        x[90 + 48 + 2 * j], x[91 + 48 + 2 * j] = t0, t1
+        for body in range(3, -1, -1):
+            axes_in, axes_out = joint_axes[j, body], joint_axes[j, body + 1]
+            r_in, r_out = joint_origins[j, body], joint_origins[j, body + 1]
+            for c in range(3):
+                v[c] = h[j, body, c] + axes_out[c, 0] * t0 + axes_out[c, 1] * t1
+            d0, d1, d2 = r_in[0] - r_out[0], r_in[1] - r_out[1], r_in[2] - r_out[2]
+            f0, f1, f2 = z[j, 0], z[j, 1], z[j, 2]
+            v[0] -= d1 * f2 - d2 * f1          # − d_b × f_6
+            v[1] -= d2 * f0 - d0 * f2
+            v[2] -= d0 * f1 - d1 * f0
+            t0, t1 = project(axes_in, v, 0), project(axes_in, v, 1)
+            x[90 + 12 * body + 2 * j], x[91 + 12 * body + 2 * j] = t0, t1
         if exact:
             x[150 + j] = axial[j]
 
@@ -417,6 +475,8 @@ def gmres(indptr, indices, data, rhs, x0, joint_origins, joint_axes, leg_lu, leg
     Gram–Schmidt with one reorthogonalisation, Givens rotations on the Hessenberg matrix;
     starts from 0 instead when x0 is worse than that.  Returns (iterations, converged:
     ‖M(b − A x)‖ ≤ rtol·‖x0‖ by the Arnoldi estimate, or ≤ rtol·‖M b‖ from 0).
+
+    Vector operations are loops: an array expression allocates a temporary each time.
     """
     n = len(rhs)
     residual, w = np.empty(n), np.empty(n)
@@ -426,20 +486,21 @@ def gmres(indptr, indices, data, rhs, x0, joint_origins, joint_axes, leg_lu, leg
         residual[i] = rhs[i] - residual[i]
         b_norm += rhs[i] ** 2
         r_norm += residual[i] ** 2
-    start = x0
-    if not r_norm < b_norm:                                   # worse than x0 = 0
-        start = np.zeros(n)
-        residual[:] = rhs
+    from_zero = not r_norm < b_norm                           # x0 is worse than 0
+    for i in range(n):
+        x[i] = 0.0 if from_zero else x0[i]
+        if from_zero:
+            residual[i] = rhs[i]
     block_apply(joint_origins, joint_axes, leg_lu, leg_pivots, leg_n, platform_lu,
                 platform_pivots, exact, residual, w)
     beta = math.sqrt(np.dot(w, w))
-    start_norm = math.sqrt(np.dot(start, start))
+    start_norm = math.sqrt(np.dot(x, x))
     tolerance = rtol * (start_norm if start_norm > 0.0 else beta)
-    x[:] = start
     if beta <= tolerance:
         return 0, True
     basis = np.empty((max_iterations + 1, n))                 # V (rows)
-    basis[0] = w / beta
+    for i in range(n):
+        basis[0, i] = w[i] / beta
     triangle = np.empty((max_iterations, max_iterations))     # R of H = QR, by columns
     cosines, sines = np.empty(max_iterations), np.empty(max_iterations)
     g = np.zeros(max_iterations + 1)                          # Qᵀ·β e_1
@@ -456,7 +517,9 @@ def gmres(indptr, indices, data, rhs, x0, joint_origins, joint_axes, leg_lu, leg
             for i in range(k + 1):
                 coefficients[i] = np.dot(basis[i], w)
             for i in range(k + 1):
-                w -= coefficients[i] * basis[i]
+                coefficient = coefficients[i]
+                for e in range(n):
+                    w[e] -= coefficient * basis[i, e]
         column = triangle[:, k]
         for i in range(k + 1):
             column[i] = h[i] + correction[i]
@@ -475,13 +538,15 @@ def gmres(indptr, indices, data, rhs, x0, joint_origins, joint_axes, leg_lu, leg
         converged = abs(g[k]) <= tolerance or h_next == 0.0
         if converged or k == max_iterations:
             break
-        basis[k] = w / h_next
+        for e in range(n):
+            basis[k, e] = w[e] / h_next
     for j in range(k - 1, -1, -1):                            # R y = g: back-substitute
         g[j] /= triangle[j, j]
         for i in range(j):
             g[i] -= triangle[i, j] * g[j]
     for j in range(k):
-        x += g[j] * basis[j]
+        for e in range(n):
+            x[e] += g[j] * basis[j, e]
     return k, converged
 
 
@@ -494,14 +559,33 @@ def warm_start(history, count, x0):
     x0 for GMRES: the quadratic extrapolation of the last three solutions (a stream of
     setpoints changes smoothly), else the linear one of two, else the last, else 0.
     """
+    for i in range(len(x0)):
+        if count == 3:
+            x0[i] = 3.0 * (history[2, i] - history[1, i]) + history[0, i]
+        elif count == 2:
+            x0[i] = 2.0 * history[1, i] - history[0, i]
+        elif count == 1:
+            x0[i] = history[0, i]
+        else:
+            x0[i] = 0.0
+
+
+@njit(**_COMPILE)
+def remember(history, count, values):
+    """
+    Append values to the last solutions in history.
+
+    Append values to the count last solutions in history (at most three, the oldest
+    first; ``warm_start`` extrapolates them); returns the new count.  Element by element: a
+    copy within history would need a temporary.
+    """
     if count == 3:
-        x0[:] = 3.0 * (history[2] - history[1]) + history[0]
-    elif count == 2:
-        x0[:] = 2.0 * history[1] - history[0]
-    elif count == 1:
-        x0[:] = history[0]
-    else:
-        x0[:] = 0.0
+        for i in range(len(values)):
+            history[0, i], history[1, i], history[2, i] = history[1, i], history[2, i], values[i]
+        return 3
+    for i in range(len(values)):
+        history[count, i] = values[i]
+    return count + 1
 
 
 @njit(**_COMPILE)
@@ -520,13 +604,7 @@ def finish(x, b_norm, residual, iterations, rot, rtol, max_force, counters, hist
         info[1] = residual
         return SOLVER_NOT_CONVERGED
     if b_norm:
-        if counters[HISTORY] == 3:
-            history[0, :] = history[1]
-            history[1, :] = history[2]
-            history[2, :] = x
-        else:
-            history[counters[HISTORY], :] = x
-            counters[HISTORY] += 1
+        counters[HISTORY] = remember(history, counters[HISTORY], x)
     for j in range(N_LEGS):
         forces[j] = (x[36 + 3 * j] * rot[j, ACTUATED_JOINT, 0, 2]
                      + x[37 + 3 * j] * rot[j, ACTUATED_JOINT, 1, 2]
@@ -549,8 +627,10 @@ def solve_gmres(indptr, indices, data, rhs, b_norm, exact, rtol, counters, histo
 
     GMRES stops on its error estimate; the true residual is checked too.  The
     preconditioner is refactorised at this A when GMRES did not converge or missed the
-    residual (and GMRES continues once), or when it has aged: when the iterations beyond the
-    fewest since the last refactorisation add up to PRECONDITIONER_EXCESS_ITERATIONS.
+    residual (and GMRES continues once), and at the next setpoint's A, before its solve,
+    when it has aged: when the iterations beyond the fewest since the last refactorisation
+    add up to PRECONDITIONER_EXCESS_ITERATIONS (an M of the A it preconditions leaves GMRES
+    one iteration, where one of this A would still leave the next setpoint two or three).
     """
     if not counters[PRECONDITIONED]:
         status = refresh_preconditioner(rot, org, counters, joint_origins, joint_axes,
@@ -570,16 +650,17 @@ def solve_gmres(indptr, indices, data, rhs, b_norm, exact, rtol, counters, histo
         good = converged and residual <= rtol
         counters[FEWEST] = min(counters[FEWEST], count)
         counters[EXCESS] += count - counters[FEWEST]
-        if good and counters[EXCESS] < PRECONDITIONER_EXCESS_ITERATIONS:
+        if good:
+            if counters[EXCESS] >= PRECONDITIONER_EXCESS_ITERATIONS:
+                counters[PRECONDITIONED] = 0      # aged: refactorise at the next A
             break
         status = refresh_preconditioner(rot, org, counters, joint_origins, joint_axes,
                                         leg_lu, leg_pivots, leg_n, platform_lu,
                                         platform_pivots)
         if status != OK:
             return status, iterations, residual
-        if good:
-            break
-        x0[:] = x
+        for i in range(len(x)):
+            x0[i] = x[i]
     return OK, iterations, residual
 
 
@@ -601,14 +682,22 @@ def refresh_preconditioner(rot, org, counters, joint_origins, joint_axes, leg_lu
 def setpoint(inputs, orientation_kind, base_frames, base_points, platform_frames,
              platform_points, q_home, com_local, jacobian_scale, inverse_scale, twist_scale,
              lengths, mass, inertia, platform, src, sign, indices, indptr, settings, solver,
-             exact, q_warm, inverse_warm, counters, history, joint_origins, joint_axes, leg_lu,
-             leg_pivots, leg_n, platform_lu, platform_pivots, data, rhs, out, stats, info):
+             exact, q_warm, inverse_warm, q_history, counters, history, joint_origins,
+             joint_axes, leg_lu, leg_pivots, leg_n, platform_lu, platform_pivots, data, rhs,
+             out, motion, stats, info):
     """
     Run the whole pipeline of one setpoint.
 
     The whole pipeline of one setpoint: inputs → IK → link motion → A, b → solve →
-    actuator forces, into out = [motion (MOTION_LAYOUT), forces (6), x].  Returns a status
-    code (OK, or the error with figures in info).
+    actuator forces, into out = [motion (MOTION_LAYOUT), forces (6), x]; motion: the views
+    ``motion_views(out)``, made once by the caller.  Returns a status code (OK, or the error
+    with figures in info).
+
+    The IK starts from the extrapolation of the last IK solutions (q_history, flat; as
+    GMRES's x0) when that stays within IK_EXTRAPOLATION_LIMIT of the last one: along a
+    1 kHz stream it leaves a pose residual of ~1e-7 instead of ~5e-4 and saves one Newton
+    step a leg; after a jump the IK starts from the last solution (q_warm).  A setpoint the
+    kinematics refuses empties that history.
     """
     rotation = np.empty((3, 3))
     status = rotation_from_inputs(inputs, orientation_kind, rotation, info)
@@ -617,17 +706,22 @@ def setpoint(inputs, orientation_kind, base_frames, base_points, platform_frames
     position, twist, accel = inputs[0:3], inputs[12:18], inputs[18:24]
     wrench, gravity = inputs[24:30], inputs[30:33]
     (q, _, _, rot, org, body_twist, body_twist_rate, com, com_acceleration,
-     _) = motion_views(out)
+     _) = motion
     forces, x = out[MOTION_SIZE:MOTION_SIZE + 6], out[MOTION_SIZE + 6:]
-    q[:, :] = q_warm
+    q_flat = out[MOTION_OFFSETS[0]:MOTION_OFFSETS[1]]           # q of the motion, flat
+    warm_start(q_history, counters[Q_HISTORY], q_flat)
+    if not within_extrapolation_limit(q, q_warm):
+        q[:, :] = q_warm
     jac_inv = inverse_warm.copy()
     status = setpoint_kinematics(position, rotation, twist, accel, q, jac_inv,
                                  counters[HAVE_INVERSE] != 0, base_frames, base_points,
                                  platform_frames, platform_points, q_home, com_local,
-                                 jacobian_scale, inverse_scale, twist_scale, lengths, True, out,
-                                 info)
+                                 jacobian_scale, inverse_scale, twist_scale, lengths, True,
+                                 motion, info)
     if status != OK:
+        counters[Q_HISTORY] = 0
         return status
+    counters[Q_HISTORY] = remember(q_history, counters[Q_HISTORY], q_flat)
     q_warm[:, :] = q
     inverse_warm[:, :, :] = jac_inv
     counters[HAVE_INVERSE] = 1
@@ -667,23 +761,23 @@ def setpoint(inputs, orientation_kind, base_frames, base_points, platform_frames
 
 _MODEL = (f'{MODEL_SIGNATURE}, {_F1}, {_F2}, {_F1}, {_I1}, {_F1}, {_I1}, {_I1}, {_F1}, '
           'int64, boolean')
-_STREAM = f'{_F2}, {_F3}, {_I1}, {_F2}, {_PRECONDITIONER}, {_F1}, {_F1}'
+_STREAM = f'{_F2}, {_F3}, {_F2}, {_I1}, {_F2}, {_PRECONDITIONER}, {_F1}, {_F1}'
 
 
 @entry(f'int64({_F1}, int64, {_MODEL}, {_STREAM}, {_F1}, {_F1}, {_F1})')
 def solve_setpoint(inputs, orientation_kind, base_frames, base_points, platform_frames,
                    platform_points, q_home, com_local, jacobian_scale, inverse_scale,
                    twist_scale, lengths, mass, inertia, platform, src, sign, indices, indptr,
-                   settings, solver, exact, q_warm, inverse_warm, counters, history,
+                   settings, solver, exact, q_warm, inverse_warm, q_history, counters, history,
                    joint_origins, joint_axes, leg_lu, leg_pivots, leg_n, platform_lu,
                    platform_pivots, data, rhs, out, stats, info):
     """``setpoint`` compiled for the calls from Python (InverseDynamics.solve)."""
     return setpoint(inputs, orientation_kind, base_frames, base_points, platform_frames,
                     platform_points, q_home, com_local, jacobian_scale, inverse_scale,
                     twist_scale, lengths, mass, inertia, platform, src, sign, indices, indptr,
-                    settings, solver, exact, q_warm, inverse_warm, counters, history,
-                    joint_origins, joint_axes, leg_lu, leg_pivots, leg_n, platform_lu,
-                    platform_pivots, data, rhs, out, stats, info)
+                    settings, solver, exact, q_warm, inverse_warm, q_history, counters,
+                    history, joint_origins, joint_axes, leg_lu, leg_pivots, leg_n, platform_lu,
+                    platform_pivots, data, rhs, out, motion_views(out), stats, info)
 
 
 @entry(f'int64({_F1}, {_F1}, {_I1}, {_I1}, {_F1}, {_F1}, {_I1}, {_F2}, {_F1}, {_F1})')
@@ -716,14 +810,18 @@ def solve_rows(inputs, orientation_kind, base_frames, base_points, platform_fram
     chunks = len(bounds) - 1
     for c in prange(chunks):
         q_warm, inverse_warm = q_home.copy(), np.empty((N_LEGS, 6, 6))
+        q_history = np.empty((3, N_LEGS * 6))
         counters = np.zeros(COUNTERS, dtype=np.int64)
         history = np.zeros((3, n))
         joint_origins, joint_axes = np.empty((N_LEGS, 5, 3)), np.empty((N_LEGS, 5, 3, 3))
-        leg_lu, leg_pivots = np.empty((N_LEGS, 13, 13)), np.empty((N_LEGS, 13), np.int64)
-        leg_n = np.empty((N_LEGS, 13))
+        leg_lu = np.empty((N_LEGS, LEG_UNKNOWNS, LEG_UNKNOWNS))
+        leg_pivots = np.empty((N_LEGS, LEG_UNKNOWNS), np.int64)
+        leg_n = np.empty((N_LEGS, LEG_UNKNOWNS))
         platform_lu, platform_pivots = np.empty((6, 6)), np.empty(6, np.int64)
         data, rhs = np.empty(nnz), np.empty(n)
         out, stats = np.zeros(MOTION_SIZE + 6 + n), np.zeros(2)
+        motion = motion_views(out)
+        q, qd, qdd = motion[:3]
         info = infos[c]
         failed_rows[c] = OK
         for row in range(bounds[c], bounds[c + 1]):
@@ -731,16 +829,15 @@ def solve_rows(inputs, orientation_kind, base_frames, base_points, platform_fram
                               platform_frames, platform_points, q_home, com_local,
                               jacobian_scale, inverse_scale, twist_scale, lengths, mass,
                               inertia, platform, src, sign, indices, indptr, settings, solver,
-                              exact, q_warm, inverse_warm, counters, history, joint_origins,
-                              joint_axes, leg_lu, leg_pivots, leg_n, platform_lu,
-                              platform_pivots, data, rhs, out, stats, info)
+                              exact, q_warm, inverse_warm, q_history, counters, history,
+                              joint_origins, joint_axes, leg_lu, leg_pivots, leg_n,
+                              platform_lu, platform_pivots, data, rhs, out, motion, stats, info)
             if status != OK:
                 failed_rows[c] = status
                 info[len(info) - 1] = row
                 break
             iterations[row], residuals[row] = int(stats[0]), stats[1]
             forces[row, :] = out[MOTION_SIZE:MOTION_SIZE + 6]
-            q, qd, qdd = motion_views(out)[:3]
             q_out[row, :, :], qd_out[row, :, :], qdd_out[row, :, :] = q, qd, qdd
     failures = 0
     for c in range(chunks):
