@@ -452,20 +452,32 @@ def run_sender(args) -> int:
 
 
 # ----- receiver ----------------------------------------------------------------------------
-def run_receiver(args) -> int:
+def _listening_node(name, namespace):
+    """
+    Return (node, stop) of a listening child process.
+
+    rclpy initialised without its signal handlers: SIGINT and SIGTERM append to ``stop``,
+    the process's spin loop ends and it writes its records.
+    """
     import rclpy
-    from diagnostic_msgs.msg import DiagnosticArray
-    from rclpy.serialization import deserialize_message
     from rclpy.signals import SignalHandlerOptions
-    from rrrp_dynamics.executor import SetpointExecutor
-    from sensor_msgs.msg import JointState
-    from trajectory_msgs.msg import JointTrajectory
 
     stop = []
     signal.signal(signal.SIGINT, lambda *_: stop.append(1))
     signal.signal(signal.SIGTERM, lambda *_: stop.append(1))
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
-    node = rclpy.create_node('node_latency_receiver', namespace=args.ns)
+    return rclpy.create_node(name, namespace=namespace), stop
+
+
+def run_receiver(args) -> int:
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.serialization import deserialize_message
+    from rrrp_dynamics.executor import SetpointExecutor
+    from sensor_msgs.msg import JointState
+    from trajectory_msgs.msg import JointTrajectory
+
+    node, stop = _listening_node('node_latency_receiver', args.ns)
     times, raw = [], []
     diagnostics = []
     name_prefix = args.ns.strip('/') + '/'
@@ -528,15 +540,10 @@ def run_receiver(args) -> int:
 def run_wrench_sink(args) -> int:
     import rclpy
     from geometry_msgs.msg import WrenchStamped
-    from rclpy.signals import SignalHandlerOptions
     from rrrp_dynamics.executor import SetpointExecutor
     from rrrp_dynamics.setpoints import WRENCH_JOINTS
 
-    stop = []
-    signal.signal(signal.SIGINT, lambda *_: stop.append(1))
-    signal.signal(signal.SIGTERM, lambda *_: stop.append(1))
-    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
-    node = rclpy.create_node('node_latency_wrench_sink', namespace=args.ns)
+    node, stop = _listening_node('node_latency_wrench_sink', args.ns)
     received = [0]
 
     def on_wrench(data):
