@@ -60,8 +60,6 @@ FINITE_FIELDS = tuple((start, stop) for name, start, stop in INPUT_FIELDS
                       if name != 'orientation')
 #: Frame index (0-based) of the joints that carry unknowns: joints 1, 2, 4, 5, 6.
 JOINT_FRAMES = (0, 1, 3, 4, 5)
-#: The first link of each body of a leg (L2 and L3 form the body L_s, paper Eq. 17).
-BODY_LINKS = (0, 1, 3, 4)
 #: Unknowns of a leg left by the block elimination: f_6 and (τ_6x, τ_6y) (block_factor).
 LEG_UNKNOWNS = 5
 #: The preconditioner is refactorised at the current A once GMRES has needed this many
