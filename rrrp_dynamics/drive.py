@@ -94,9 +94,9 @@ def check_torque_limit(outputs: MotorOutputs, limit: float | None):
     Raises SolverError ``torque_limit`` naming the leg and the torque: the first leg beyond,
     the largest torque of a batch.
     """
-    if limit is None:
-        return
     torque = outputs.torque
+    if limit is None or torque.size == 0:       # no bound, or no setpoint (a batch of none)
+        return
     if not np.abs(torque).max() <= limit:
         leg = int(np.argmax(~(np.abs(torque) <= limit))) % torque.shape[-1]
         value = torque.reshape(-1, torque.shape[-1])[:, leg]

@@ -387,14 +387,14 @@ class InverseDynamics:
                 bad = int(infos[chunk, -1])
         motor = None
         if self.model.drive is not None:     # the rows before the first failure, in order
-            try:
-                motor = self._motor(forces[:bad], q[:bad], qd[:bad], qdd[:bad])
-            except SolverError:
-                limit = self.max_motor_torque
-                row = int(np.flatnonzero(np.any(~(np.abs(motor_outputs(
-                    self.model.drive, forces[:bad], q[:bad, :, 3], qd[:bad, :, 3],
-                    qdd[:bad, :, 3]).torque) <= limit), axis=1))[0])
-                try:
+            motor = motor_outputs(self.model.drive, forces[:bad], q[:bad, :, 3],
+                                  qd[:bad, :, 3], qdd[:bad, :, 3])
+            limit = self.max_motor_torque
+            beyond = (np.flatnonzero(np.any(~(np.abs(motor.torque) <= limit), axis=1))
+                      if limit is not None else ())
+            if len(beyond):
+                row = int(beyond[0])
+                try:                         # the error of that row alone
                     self._motor(forces[row], q[row], qd[row], qdd[row])
                 except SolverError as err:
                     err.row = row

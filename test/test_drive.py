@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from rrrp_dynamics.drive import Drive, motor_outputs
 from rrrp_dynamics.dynamics import InverseDynamics
-from rrrp_dynamics.errors import SolverError
+from rrrp_dynamics.errors import KinematicsError, SolverError
 from rrrp_dynamics.model import default_model_dict, model_from_dict
 from rrrp_dynamics.trajectory import (paper_condition, paper_state, PAPER_TIMES,
                                       paper_wrench_on_platform, SinusoidalMotion)
@@ -252,3 +252,21 @@ def test_torque_limit_rejects_a_setpoint_beyond_it():
         InverseDynamics(max_motor_torque=1.0)
     with pytest.raises(ValueError, match='max_motor_torque'):
         InverseDynamics(model, max_motor_torque=-1.0)
+
+
+def test_a_batch_with_a_torque_bound_names_its_first_bad_row():
+    """The first bad row's own reason and index: a stroke limit at row 0, the bound at row 2."""
+    model = drive_model()
+    at_rest = InverseDynamics(model).solve(HOME, IDENTITY, np.zeros(6), np.zeros(6))
+    bound = 1.5 * float(np.max(np.abs(at_rest.motor_torques)))
+    dyn = InverseDynamics(model, max_motor_torque=bound)
+    out_of_stroke = (0.0, 0.0, 0.5)
+    with pytest.raises(KinematicsError) as caught:
+        dyn.solve_batch([out_of_stroke, HOME], [IDENTITY] * 2, np.zeros((2, 6)),
+                        np.zeros((2, 6)))
+    assert caught.value.reason == 'stroke_limit' and caught.value.row == 0
+    heave = np.zeros((4, 6))
+    heave[2:, 2] = 30.0                          # 30 m/s² up from row 2 on: beyond the bound
+    with pytest.raises(SolverError) as caught:
+        dyn.solve_batch([HOME] * 4, [IDENTITY] * 4, np.zeros((4, 6)), heave)
+    assert caught.value.reason == 'torque_limit' and caught.value.row == 2
