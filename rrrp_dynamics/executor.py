@@ -32,8 +32,12 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor, T
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.utilities import timeout_sec_to_nsec
 
-# The kinds of ready work, in the order rclpy's executor runs one wait's ready entities.
+# The kinds of ready work (the order they run in is _Entities.lookup's).
 _WAITABLE, _TIMER, _PLAIN_SUBSCRIPTION, _SUBSCRIPTION, _GUARD, _CLIENT, _SERVICE = range(7)
+#: The Executor method that takes an entity of each kind from its wait list (rclpy's).
+_TAKE = {_WAITABLE: '_take_waitable', _TIMER: '_take_timer',
+         _SUBSCRIPTION: '_take_subscription', _GUARD: '_take_guard_condition',
+         _CLIENT: '_take_client', _SERVICE: '_take_service'}
 
 
 class _Entities:
@@ -193,16 +197,13 @@ class SetpointExecutor(SingleThreadedExecutor):
         if kind == _PLAIN_SUBSCRIPTION:
             self._run_plain_subscription(entity)
             return
-        take = {_WAITABLE: self._take_waitable, _TIMER: self._take_timer,
-                _SUBSCRIPTION: self._take_subscription, _GUARD: self._take_guard_condition,
-                _CLIENT: self._take_client, _SERVICE: self._take_service}[kind]
         if kind == _TIMER and not _timer_ready(entity):
             return
         if kind == _GUARD and not entity._executor_triggered:
             return
         if not entity.callback_group.can_execute(entity):
             return
-        handler = self._make_handler(entity, node, take)
+        handler = self._make_handler(entity, node, getattr(self, _TAKE[kind]))
         handler()
         if handler.done():
             with self._tasks_lock:
@@ -233,5 +234,5 @@ def _timer_ready(timer) -> bool:
     try:
         with timer.handle:
             return timer.handle.is_timer_ready()
-    except Exception:   # noqa: BLE001 — InvalidHandle: destroyed since the wait
+    except InvalidHandle:       # destroyed since the wait
         return False
