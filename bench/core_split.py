@@ -4,10 +4,11 @@ Where a setpoint's time goes inside the compiled core: µs per point of each sta
     python bench/core_split.py [--points 1000] [--repeats 15]
 
 A fixed smooth trajectory (``SinusoidalMotion.random`` of seed 2026, 1 kHz, a constant
-external wrench: the first motion of bench/pipeline.py's random stream) is first solved
-point by point with ``gmres`` (the whole ``newton_euler.setpoint`` kernel), keeping every
-point's motion, A and b.  Then each stage's kernels run alone over all the points, in a
-compiled loop (one Python call a stage, the best of ``--repeats``), on those stored values:
+external wrench: bench/batch.py's ``make_table``, also the first motion of
+bench/pipeline.py's random stream) is first solved point by point with ``gmres`` (the whole
+``newton_euler.setpoint`` kernel), keeping every point's motion, A and b.  Then each
+stage's kernels run alone over all the points, in a compiled loop (one Python call a stage,
+the best of ``--repeats``), on those stored values:
 
   inputs          validation, quaternion → R (``rotation_from_inputs``)
   IK              ``setpoint_kinematics`` without the motion, each point warm-started as in
@@ -31,30 +32,24 @@ only that (public API only: it runs on any checkout, for a before/after in one r
 import argparse
 import time
 
+from batch import make_table
 import numba
 from numba import njit
 import numpy as np
-
 from rrrp_dynamics import kinematics as kin
 from rrrp_dynamics import newton_euler as ne
 from rrrp_dynamics.dynamics import InverseDynamics
-from rrrp_dynamics.rotation import matrix_to_quaternion
-from rrrp_dynamics.trajectory import SinusoidalMotion
 
 N_LEGS = 6
 
 
 def trajectory(points, seed=2026):
-    """Return the inputs (points, INPUT_SIZE) of a smooth random motion at 1 kHz, with a wrench."""
-    rng = np.random.default_rng(seed)
-    motion = SinusoidalMotion.random(rng)
-    wrench = rng.uniform(-20, 20, 6) * [1, 1, 1, 0.1, 0.1, 0.1]
+    """Return the inputs (points, INPUT_SIZE) of bench/batch.py's table: its first motion."""
+    table = make_table(points, seed)        # t, position, quaternion, twist, accel, wrench
     inputs = np.zeros((points, ne.INPUT_SIZE))
-    for k in range(points):
-        s = motion.state(k * 1e-3)
-        inputs[k, 0:3], inputs[k, 3:7] = s.position, matrix_to_quaternion(s.rotation)
-        inputs[k, 12:18], inputs[k, 18:24], inputs[k, 24:30] = s.twist, s.accel, wrench
-        inputs[k, 30:33] = (0.0, 0.0, -9.81)
+    inputs[:, 0:7] = table[:, 1:8]
+    inputs[:, 12:30] = table[:, 8:26]
+    inputs[:, 30:33] = (0.0, 0.0, -9.81)
     return inputs
 
 
