@@ -36,7 +36,7 @@ from . import compare as compare_tool
 from . import demo as demo_tool
 from . import plot as plot_tool
 from . import setpoints
-from .csv_io import INPUT_COLUMNS, InputFileError, OUTPUT_COLUMNS, output_columns, write_forces_csv
+from .csv_io import INPUT_COLUMNS, InputFileError, OUTPUT_COLUMNS, write_forces_csv
 from .dynamics import FORMULATIONS, InverseDynamics, SOLVERS
 from .errors import ModelError
 from .input_bags import csv_setpoints, paper_custom_data, paper_setpoints
@@ -45,7 +45,7 @@ from .model import default_model, load_model
 from .replay import DEFAULT_INPUT_TIMEOUT, replay_offline
 from .rosbag_io import (BAG_FORMATS, BagError, CUSTOM_SOURCE, make_bag, recorded_gravity,
                         STORAGES)
-from .solve import paper_forces, solve_file
+from .solve import paper_forces, result_header, solve_file
 
 
 def main(argv=None) -> int:
@@ -250,8 +250,7 @@ def add_model_options_for_offline(parser):
 def run_paper(args) -> int:
     dynamics = make_dynamics(args)
     rows = paper_forces(dynamics, args.condition, args.drive)
-    drive = dynamics.model.drive
-    columns = output_columns(args.drive, args.drive and drive.torque_constant is not None)
+    columns = result_header(dynamics, args.drive)
     if args.csv:
         write_forces_csv(args.csv, rows, columns)
     print(f'Paper condition {args.condition} ({args.formulation} formulation, {args.solver}): '

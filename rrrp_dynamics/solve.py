@@ -31,6 +31,11 @@ def result_columns(result, drive: bool = False) -> np.ndarray:
                           axis=-1)
 
 
+def result_header(dynamics: InverseDynamics, drive: bool = False) -> tuple:
+    """Return the CSV header (t, f1..f6[, tau1.., i1..]) of rows of ``result_columns``."""
+    return output_columns(drive, drive and dynamics.model.drive.torque_constant is not None)
+
+
 def paper_forces(dynamics: InverseDynamics, condition: int, drive: bool = False) -> list[tuple]:
     """Rows (t, f1..f6[, τ, i]) of the paper's trajectory (spec §6) under ``condition``."""
     rows = []
@@ -53,9 +58,8 @@ def solve_file(dynamics: InverseDynamics, input_path: Path, output_path: Path,
     """
     table, lines = read_setpoint_table(input_path)
     forces = solve_table(dynamics, table, lines, input_path, drive, jobs)
-    drive_model = dynamics.model.drive
-    columns = output_columns(drive, drive and drive_model.torque_constant is not None)
-    write_forces_csv(output_path, np.column_stack([table[:, 0], forces]), columns)
+    write_forces_csv(output_path, np.column_stack([table[:, 0], forces]),
+                     result_header(dynamics, drive))
     return len(table)
 
 
