@@ -2,7 +2,7 @@
 The installed package driven with the real ROS 2 tools, as a ROS user does it (issue #13).
 
 ``ros2 run rrrp_dynamics inverse_dynamics_node``, ``ros2 param get/set`` (a refused value
-with its reason), ``ros2 topic pub --once`` of a home setpoint (twist, accel, then pose) and
+with its reason), ``ros2 topic pub`` of a home setpoint (twist, accel and pose, at 10 Hz) and
 ``ros2 topic echo --once`` of ``actuator_efforts`` (+16.99994 N), ``ros2 launch`` with a
 ``model_file`` inside the params file (that model's forces, not the paper's), and a clean exit
 on one Ctrl-C and on two (SIGINT to the process group, as a terminal sends it).
@@ -126,30 +126,44 @@ class Background:
 
 
 def _home_setpoint(graph, namespace, stamp_sec):
-    """ros2 topic pub --once: twist, accel, then the pose; returns the efforts echoed."""
+    """
+    Publish a home setpoint's three messages at 10 Hz with ros2 topic pub; the efforts echoed.
+
+    Not ``--once``: its one sample is lost when the node has not yet discovered the
+    publisher by the time it is sent (``-w`` waits for the publisher's side of the match
+    only) and the process ends 0.1 s later, before DDS can send it again.  Publishing the
+    same setpoint until the answer is echoed cannot be lost that way; a pose that comes
+    before its twist is rejected (``missing_motion``), never answered, and every answer is
+    the same home setpoint's.
+    """
     topic = f'{namespace}/actuator_efforts'
     echo = subprocess.Popen(['ros2', 'topic', 'echo', '--once', topic,
                              'sensor_msgs/msg/JointState'], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, env=_env())
+    header = f'header: {{stamp: {{sec: {stamp_sec}}}, frame_id: base}}'
+    zero = '{x: 0.0, y: 0.0, z: 0.0}'
+    messages = (
+        ('twist_setpoint', 'geometry_msgs/msg/TwistStamped',
+         f'{{{header}, twist: {{linear: {zero}, angular: {zero}}}}}'),
+        ('accel_setpoint', 'geometry_msgs/msg/AccelStamped',
+         f'{{{header}, accel: {{linear: {zero}, angular: {zero}}}}}'),
+        ('pose_setpoint', 'geometry_msgs/msg/PoseStamped',
+         f'{{{header}, pose: {{position: {{x: 0.0, y: 0.0, z: 0.295}}, '
+         'orientation: {x: 0.0, y: 0.0, z: 0.0, w: 1.0}}}'))
+    publishers = []
     try:
         rh.wait_until(lambda: graph.count_subscribers(topic) >= 1 or echo.poll() is not None,
                       'ros2 topic echo to subscribe', timeout=TIMEOUT, interval=0.05)
-        header = f'header: {{stamp: {{sec: {stamp_sec}}}, frame_id: base}}'
-        zero = '{x: 0.0, y: 0.0, z: 0.0}'
-        for topic_name, kind, body in (
-                ('twist_setpoint', 'geometry_msgs/msg/TwistStamped',
-                 f'{{{header}, twist: {{linear: {zero}, angular: {zero}}}}}'),
-                ('accel_setpoint', 'geometry_msgs/msg/AccelStamped',
-                 f'{{{header}, accel: {{linear: {zero}, angular: {zero}}}}}'),
-                ('pose_setpoint', 'geometry_msgs/msg/PoseStamped',
-                 f'{{{header}, pose: {{position: {{x: 0.0, y: 0.0, z: 0.295}}, '
-                 'orientation: {x: 0.0, y: 0.0, z: 0.0, w: 1.0}}}')):
-            _ros2('topic', 'pub', '--once', '-w', '1', f'{namespace}/{topic_name}', kind, body)
+        for topic_name, kind, body in messages:
+            publishers.append(subprocess.Popen(
+                ['ros2', 'topic', 'pub', '-r', '10', f'{namespace}/{topic_name}', kind, body],
+                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=_env()))
         out, err = echo.communicate(timeout=TIMEOUT)
     finally:
-        if echo.poll() is None:
-            echo.kill()
-            echo.communicate()
+        for proc in [echo, *publishers]:
+            if proc.poll() is None:
+                proc.kill()
+            proc.communicate()
     assert echo.returncode == 0, (out, err)
     message = yaml.safe_load(out.split('\n---')[0])
     assert message['header']['stamp']['sec'] == stamp_sec, message
