@@ -566,6 +566,10 @@ def run_wrench_sink(args) -> int:
 
 
 # ----- the node, instrumented ----------------------------------------------------------------
+#: An input callback of more CPU than this is listed by --profile with its split.
+SLOW_CALLBACK_NS = 1_500_000
+
+
 def run_profiled_node(args, ros_args) -> int:
     """
     Run the node's main() with its parts timed in thread CPU.
@@ -573,7 +577,8 @@ def run_profiled_node(args, ros_args) -> int:
     The node's main() with its parts timed in thread CPU (time.thread_time_ns): decoding,
     the core (InverseDynamics.solve / solve_batch), publishing (_publish, the trajectory's
     publish), the whole input callback (_feed) and the diagnostics timer; the executor's
-    share is the main thread's CPU not spent in callbacks.  Totals over the whole run are
+    share is the main thread's CPU not spent in callbacks.  Totals over the whole run, and
+    the split of every input callback that took more than SLOW_CALLBACK_NS of CPU, are
     written as JSON to args.out at exit.
     """
     from rrrp_dynamics import node as node_module
@@ -582,6 +587,8 @@ def run_profiled_node(args, ros_args) -> int:
     totals = dict.fromkeys(('decode', 'core', 'publish', 'callbacks', 'diagnostics'), 0)
     calls = dict.fromkeys(totals, 0)
     clock = time.thread_time_ns
+    parts_now = dict.fromkeys(('decode', 'core', 'publish'), 0)     # of the callback running
+    slow = []                    # the input callbacks of more than SLOW_CALLBACK_NS of CPU
 
     def timed(part, function):
         def wrapper(*a, **kw):
@@ -589,8 +596,29 @@ def run_profiled_node(args, ros_args) -> int:
             try:
                 return function(*a, **kw)
             finally:
-                totals[part] += clock() - start
+                spent = clock() - start
+                totals[part] += spent
                 calls[part] += 1
+                if part in parts_now:
+                    parts_now[part] += spent
+        return wrapper
+
+    def timed_callback(function):
+        def wrapper(*a, **kw):
+            for part in parts_now:
+                parts_now[part] = 0
+            wall = time.monotonic_ns()
+            start = clock()
+            try:
+                return function(*a, **kw)
+            finally:
+                spent = clock() - start
+                totals['callbacks'] += spent
+                calls['callbacks'] += 1
+                if spent > SLOW_CALLBACK_NS:
+                    slow.append({'cpu_us': spent // 1000,
+                                 'wall_us': (time.monotonic_ns() - wall) // 1000,
+                                 **{f'{k}_us': v // 1000 for k, v in parts_now.items()}})
         return wrapper
 
     node_module.INPUTS = {kind: (topic, timed('decode', decode), msg_type)
@@ -599,7 +627,7 @@ def run_profiled_node(args, ros_args) -> int:
     InverseDynamics.solve_batch = timed('core', InverseDynamics.solve_batch)
     cls = node_module.InverseDynamicsNode
     cls._publish = timed('publish', cls._publish)
-    cls._feed = timed('callbacks', cls._feed)
+    cls._feed = timed_callback(cls._feed)
     cls._publish_diagnostics = timed('diagnostics', cls._publish_diagnostics)
     trajectory = node_module.cdr.JointTrajectoryMessage
     trajectory.serialized = timed('publish', trajectory.serialized)
@@ -629,7 +657,7 @@ def run_profiled_node(args, ros_args) -> int:
             'totals_ns': totals, 'calls': calls,
             'main_ns': clock() - started.get('main', 0),
             'process_ns': time.process_time_ns() - started.get('process', 0),
-            'counters': counters}))
+            'counters': counters, 'slow_callbacks': slow}))
 
 
 # ----- orchestration -----------------------------------------------------------------------
@@ -972,6 +1000,22 @@ def report_profile(results):
           '= CDR → values; stream = SetpointStream checks and node bookkeeping; core = '
           'InverseDynamics.solve/solve_batch; publish = writing and publishing the outputs; '
           'other thr = DDS and rcl threads')
+    report_slow_callbacks(rows)
+
+
+def report_slow_callbacks(rows):
+    """Print how many input callbacks took more than SLOW_CALLBACK_NS, and the worst five."""
+    print()
+    print(f'input callbacks of more than {SLOW_CALLBACK_NS / 1e6:g} ms of thread CPU: their '
+          'split (µs; stream = the rest of the callback)')
+    for r in rows:
+        slow = sorted(r['profile'].get('slow_callbacks', []), key=lambda c: -c['cpu_us'])
+        worst = '; '.join(
+            f'{c["cpu_us"]} of {c["wall_us"]} wall = decode {c["decode_us"]} core '
+            f'{c["core_us"]} publish {c["publish_us"]} stream '
+            f'{c["cpu_us"] - c["decode_us"] - c["core_us"] - c["publish_us"]}'
+            for c in slow[:5])
+        print(f'{r["label"]:<20} {len(slow):>5}  {worst}')
 
 
 def report(results, args):
