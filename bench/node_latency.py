@@ -69,10 +69,12 @@ from __future__ import annotations
 import argparse
 import ctypes
 import dataclasses
+import gc
 import json
 import math
 import os
 from pathlib import Path
+import resource
 import shlex
 import signal
 import struct
@@ -566,7 +568,7 @@ def run_wrench_sink(args) -> int:
 
 
 # ----- the node, instrumented ----------------------------------------------------------------
-#: An input callback of more CPU than this is listed by --profile with its split.
+#: An input callback longer than this (wall time) is listed by --profile with its split.
 SLOW_CALLBACK_NS = 1_500_000
 
 
@@ -578,8 +580,8 @@ def run_profiled_node(args, ros_args) -> int:
     the core (InverseDynamics.solve / solve_batch), publishing (_publish, the trajectory's
     publish), the whole input callback (_feed) and the diagnostics timer; the executor's
     share is the main thread's CPU not spent in callbacks.  Totals over the whole run, and
-    the split of every input callback that took more than SLOW_CALLBACK_NS of CPU, are
-    written as JSON to args.out at exit.
+    the split of every input callback longer than SLOW_CALLBACK_NS, are written as JSON to
+    args.out at exit.
     """
     from rrrp_dynamics import node as node_module
     from rrrp_dynamics.dynamics import InverseDynamics
@@ -588,7 +590,7 @@ def run_profiled_node(args, ros_args) -> int:
     calls = dict.fromkeys(totals, 0)
     clock = time.thread_time_ns
     parts_now = dict.fromkeys(('decode', 'core', 'publish'), 0)     # of the callback running
-    slow = []                    # the input callbacks of more than SLOW_CALLBACK_NS of CPU
+    slow = []                    # the input callbacks longer than SLOW_CALLBACK_NS
 
     def timed(part, function):
         def wrapper(*a, **kw):
@@ -603,22 +605,36 @@ def run_profiled_node(args, ros_args) -> int:
                     parts_now[part] += spent
         return wrapper
 
+    collections = [0]                                    # Python GC runs
+
+    def count_collection(phase, info):
+        if phase == 'start':
+            collections[0] += 1
+    gc.callbacks.append(count_collection)
+
     def timed_callback(function):
         def wrapper(*a, **kw):
             for part in parts_now:
                 parts_now[part] = 0
+            before = resource.getrusage(resource.RUSAGE_THREAD), collections[0]
             wall = time.monotonic_ns()
             start = clock()
             try:
                 return function(*a, **kw)
             finally:
                 spent = clock() - start
+                wall = time.monotonic_ns() - wall
                 totals['callbacks'] += spent
                 calls['callbacks'] += 1
-                if spent > SLOW_CALLBACK_NS:
-                    slow.append({'cpu_us': spent // 1000,
-                                 'wall_us': (time.monotonic_ns() - wall) // 1000,
-                                 **{f'{k}_us': v // 1000 for k, v in parts_now.items()}})
+                if wall > SLOW_CALLBACK_NS:
+                    usage = resource.getrusage(resource.RUSAGE_THREAD)
+                    slow.append({'cpu_us': spent // 1000, 'wall_us': wall // 1000,
+                                 **{f'{k}_us': v // 1000 for k, v in parts_now.items()},
+                                 'faults': usage.ru_minflt + usage.ru_majflt
+                                 - before[0].ru_minflt - before[0].ru_majflt,
+                                 'waits': usage.ru_nvcsw - before[0].ru_nvcsw,
+                                 'preempted': usage.ru_nivcsw - before[0].ru_nivcsw,
+                                 'gc': collections[0] - before[1]})
         return wrapper
 
     node_module.INPUTS = {kind: (topic, timed('decode', decode), msg_type)
@@ -1004,18 +1020,22 @@ def report_profile(results):
 
 
 def report_slow_callbacks(rows):
-    """Print how many input callbacks took more than SLOW_CALLBACK_NS, and the worst five."""
+    """Print how many input callbacks took longer than SLOW_CALLBACK_NS, and the worst five."""
     print()
-    print(f'input callbacks of more than {SLOW_CALLBACK_NS / 1e6:g} ms of thread CPU: their '
-          'split (µs; stream = the rest of the callback)')
+    print(f'input callbacks longer than {SLOW_CALLBACK_NS / 1e6:g} ms: their thread CPU of '
+          'the wall time and its split (µs; stream = the rest of the callback)')
     for r in rows:
-        slow = sorted(r['profile'].get('slow_callbacks', []), key=lambda c: -c['cpu_us'])
+        slow = sorted(r['profile'].get('slow_callbacks', []), key=lambda c: -c['wall_us'])
         worst = '; '.join(
-            f'{c["cpu_us"]} of {c["wall_us"]} wall = decode {c["decode_us"]} core '
+            f'CPU {c["cpu_us"]} of {c["wall_us"]} = decode {c["decode_us"]} core '
             f'{c["core_us"]} publish {c["publish_us"]} stream '
             f'{c["cpu_us"] - c["decode_us"] - c["core_us"] - c["publish_us"]}'
             for c in slow[:5])
-        print(f'{r["label"]:<20} {len(slow):>5}  {worst}')
+        during = {k: sum(c.get(k, 0) for c in slow) for k in ('faults', 'waits', 'preempted',
+                                                              'gc')}
+        print(f'{r["label"]:<20} {len(slow):>5}  during them: page faults {during["faults"]}, '
+              f'waits {during["waits"]}, preemptions {during["preempted"]}, GC runs '
+              f'{during["gc"]}; worst: {worst}')
 
 
 def report(results, args):
