@@ -599,8 +599,9 @@ def run_profiled_node(args, ros_args) -> int:
                 return function(*a, **kw)
             finally:
                 spent = clock() - start
-                totals[part] += spent
-                calls[part] += 1
+                if started:          # from spin() on: not the warm-up solves at start-up
+                    totals[part] += spent
+                    calls[part] += 1
                 if part in parts_now:
                     parts_now[part] += spent
         return wrapper
