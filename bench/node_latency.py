@@ -678,6 +678,33 @@ def run_profiled_node(args, ros_args) -> int:
 
 
 # ----- orchestration -----------------------------------------------------------------------
+def hold_cpu_dma_latency(microseconds):
+    """
+    Hold the PM QoS CPU latency at ``microseconds`` until this process ends (None: not).
+
+    The kernel keeps the request while the file stays open: the descriptor is returned, to
+    be kept (the CPUs then skip the idle states slower to leave than this, e.g. halting).
+    """
+    if microseconds is None:
+        return None
+    if microseconds < 0:
+        raise OSError('must be >= 0 µs')
+    fd = os.open('/dev/cpu_dma_latency', os.O_WRONLY)
+    os.write(fd, struct.pack('i', microseconds))
+    return fd
+
+
+def idle_state(microseconds) -> str:
+    """Say how idle CPUs wait: the cpuidle driver, and a held latency."""
+    try:
+        driver = Path('/sys/devices/system/cpu/cpuidle/current_driver').read_text().strip()
+    except OSError:
+        driver = 'unknown'
+    held = (f'cpu_dma_latency held at {microseconds} µs' if microseconds is not None
+            else 'cpu_dma_latency not held')
+    return f'cpuidle {driver}, {held}'
+
+
 CLK_TCK = os.sysconf('SC_CLK_TCK')
 
 
@@ -1246,6 +1273,10 @@ def main():
                         help='write the raw records and logs to DIR (default: a temporary '
                              'directory, removed)')
     parser.add_argument('--json', metavar='FILE', default='', help='also write results as JSON')
+    parser.add_argument('--cpu-dma-latency', metavar='US', type=int, default=None,
+                        help='hold /dev/cpu_dma_latency at US µs for the whole run (0: the '
+                             'CPUs poll instead of halting when idle; needs root; the '
+                             "machine-wide setting that tuned's latency-performance makes)")
     # internal: the child processes
     parser.add_argument('--role', choices=('sender', 'receiver', 'sink'), help=argparse.SUPPRESS)
     parser.add_argument('--out', help=argparse.SUPPRESS)
@@ -1275,13 +1306,18 @@ def main():
         print(f'error: the periodic spiral deviates {deviation:.3g} from paper_state',
               file=sys.stderr)
         return 1
+    try:
+        latency_hold = hold_cpu_dma_latency(args.cpu_dma_latency)
+    except OSError as err:
+        print(f'error: --cpu-dma-latency {args.cpu_dma_latency}: {err}', file=sys.stderr)
+        return 2
     load = os.getloadavg()
     print(f'node_latency: domain {args.domain_id}, cases {args.cases}, {args.duration:g} s '
           f'each, flood {args.flood_seconds:g} s, joint states {args.joint_states}, '
           f'sync_policy {args.sync_policy}, qos_depth {args.qos_depth}, wrench every '
           f'{args.wrench_every} setpoints, profile {"on" if args.profile else "off"}; '
           f'{os.cpu_count()} cores, load {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}; '
-          f'trajectory check {deviation:.1e}')
+          f'trajectory check {deviation:.1e}; {idle_state(args.cpu_dma_latency)}')
 
     # A SIGTERM to this script unwinds like Ctrl-C, so that the children are stopped.
     signal.signal(signal.SIGTERM, lambda *_: (_ for _ in ()).throw(KeyboardInterrupt()))
@@ -1312,6 +1348,8 @@ def main():
     finally:
         if temp is not None:
             temp.cleanup()
+        if latency_hold is not None:      # the kernel drops the request with the descriptor
+            os.close(latency_hold)
     report(results, args)
     load = os.getloadavg()
     print(f'\nload at the end: {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} '
