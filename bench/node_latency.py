@@ -617,7 +617,8 @@ def run_profiled_node(args, ros_args) -> int:
         def wrapper(*a, **kw):
             for part in parts_now:
                 parts_now[part] = 0
-            before = resource.getrusage(resource.RUSAGE_THREAD), collections[0]
+            usage_before, collections_before = (resource.getrusage(resource.RUSAGE_THREAD),
+                                                collections[0])
             wall = time.monotonic_ns()
             start = clock()
             try:
@@ -632,10 +633,10 @@ def run_profiled_node(args, ros_args) -> int:
                     slow.append({'cpu_us': spent // 1000, 'wall_us': wall // 1000,
                                  **{f'{k}_us': v // 1000 for k, v in parts_now.items()},
                                  'faults': usage.ru_minflt + usage.ru_majflt
-                                 - before[0].ru_minflt - before[0].ru_majflt,
-                                 'waits': usage.ru_nvcsw - before[0].ru_nvcsw,
-                                 'preempted': usage.ru_nivcsw - before[0].ru_nivcsw,
-                                 'gc': collections[0] - before[1]})
+                                 - usage_before.ru_minflt - usage_before.ru_majflt,
+                                 'waits': usage.ru_nvcsw - usage_before.ru_nvcsw,
+                                 'preempted': usage.ru_nivcsw - usage_before.ru_nivcsw,
+                                 'gc': collections[0] - collections_before})
         return wrapper
 
     node_module.INPUTS = {kind: (topic, timed('decode', decode), msg_type)
@@ -687,8 +688,6 @@ def hold_cpu_dma_latency(microseconds):
     """
     if microseconds is None:
         return None
-    if microseconds < 0:
-        raise OSError('must be >= 0 µs')
     fd = os.open('/dev/cpu_dma_latency', os.O_WRONLY)
     os.write(fd, struct.pack('i', microseconds))
     return fd
@@ -1294,6 +1293,8 @@ def main():
     if args.role == 'sink':
         return run_wrench_sink(args)
 
+    if args.cpu_dma_latency is not None and args.cpu_dma_latency < 0:
+        parser.error(f'--cpu-dma-latency must be >= 0 µs, got {args.cpu_dma_latency}')
     if args.quick:
         args.duration = min(args.duration, 5.0)
         args.flood_seconds = min(args.flood_seconds, 2.0)
