@@ -4,13 +4,16 @@ The main job: the paper's condition-3 trajectory through the live node.
     rrrp-dynamics demo [--out DIR] [--rate HZ] [--format four|setpoint]
 
 Starts ``inverse_dynamics_node`` (default model, ``sync_policy:=exact``) as a subprocess,
-writes the condition-3 setpoints into DIR/input_bag (the four topics, or with ``--format
+waits for the ready line in its log (a first start after an install compiles the core
+kernels for about a minute: its log lines are echoed meanwhile, ``demo: node: …``), writes
+the condition-3 setpoints into DIR/input_bag (the four topics, or with ``--format
 setpoint`` the one-message ``setpoint`` form), replays them live in lockstep and records the
 node's outputs into DIR/output_bag, then writes DIR/forces.csv (t,f1..f6) and DIR/forces.png,
 checks the live forces against the core run offline on the same bag and on the same
 setpoints in the other form (DIR/input_bag_<other form>), prints a short table and the paths,
 and stops the node with SIGINT.  The node's log is
-DIR/node.log.  Exit 1 when anything failed (node died, missing outputs, a mismatch).
+DIR/node.log.  Exit 1 when anything failed (node died, missing outputs, a mismatch); a node
+that dies before it is ready is reported at once with its exit code and the end of its log.
 
 DDS stays on this machine (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST); the domain is the
 environment's ROS_DOMAIN_ID.  Earlier results in DIR are replaced.
@@ -22,6 +25,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+import re
 import shutil
 import signal
 import subprocess
@@ -32,7 +36,8 @@ from . import plot
 from .csv_io import write_forces_csv
 from .dynamics import InverseDynamics
 from .input_bags import paper_custom_data, paper_setpoints
-from .live_replay import check_domain_id, replay_live
+from .live_replay import (check_domain_id, exit_status, last_lines, NodeStartError,
+                          quote_tail, READY_TIMEOUT, replay_live, wait_for_ready_line)
 from .replay import replay_offline
 from .rosbag_io import BagError, make_bag, read_forces, STAMP_EPOCH_NS, time_of_stamp
 
@@ -41,6 +46,12 @@ LIVE_OFFLINE_TOLERANCE = 1e-9
 #: Table rows every this many ns of trajectory time.
 TABLE_STEP_NS = 500_000_000
 NODE_STOP_TIMEOUT = 15.0
+#: While waiting for the node to be ready, a progress line every this many s.
+READY_PROGRESS_EVERY = 10.0
+#: A line of rclpy's console log, ``[LEVEL] [stamp] [logger]: message``: the node's own
+#: lines, echoed while the demo waits for it (anything else is noise there: blank lines,
+#: Python warnings; all of it stays in node.log, and its end is quoted if the node dies).
+ROS_LOG_LINE = re.compile(r'\[(?P<level>[A-Z]+)\] \[[^\]]*\] \[[^\]]*\]: (?P<message>.*)')
 
 
 def node_command() -> list[str]:
@@ -53,8 +64,17 @@ def node_command() -> list[str]:
 
 
 def run_demo(out: Path, rate: float | None = None, discovery_timeout: float = 60.0,
-             form: str = 'four') -> int:
-    """Run the demo into the directory ``out``; the exit code (1 when anything failed)."""
+             form: str = 'four', *, ready_timeout: float = READY_TIMEOUT,
+             command: list[str] | None = None) -> int:
+    """
+    Run the demo into the directory ``out``; the exit code (1 when anything failed).
+
+    ``ready_timeout``: how long (s) the node may take to log its ready line (its start-up,
+    kernels compiled); ``discovery_timeout``: how long then for DDS to connect it.
+    ``command``: the node's command, without its ROS arguments (default ``node_command()``).
+    """
+    if not ready_timeout > 0:
+        raise BagError(f'--ready-timeout must be > 0 s, got {ready_timeout!r}')
     try:
         import matplotlib  # noqa: F401  (fail before starting anything)
     except ImportError:
@@ -76,18 +96,28 @@ def run_demo(out: Path, rate: float | None = None, discovery_timeout: float = 60
           f"ROS_DOMAIN_ID={os.environ.get('ROS_DOMAIN_ID', '0 (unset)')}, discovery on "
           'localhost')
 
-    command = node_command() + ['--ros-args', '-p', 'sync_policy:=exact']
+    command = [*(node_command() if command is None else command),
+               '--ros-args', '-p', 'sync_policy:=exact']
     with open(paths['node.log'], 'wb') as log:
         node = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT,
                                 stdin=subprocess.DEVNULL)
-    print(f'demo: started the node (pid {node.pid}): {" ".join(command)}')
+    print(f'demo: started the node (pid {node.pid}): {" ".join(command)}', flush=True)
     try:
+        waited = wait_for_ready_line(paths['node.log'], node, ready_timeout,
+                                     echo=_echo_node_line, progress=_print_progress,
+                                     progress_every=READY_PROGRESS_EVERY)
+        print(f'demo: the node is ready ({waited:.1f} s after its start)', flush=True)
         summary = replay_live(paths['input_bag'], paths['output_bag'],
                               discovery_timeout=discovery_timeout,
                               node_alive=lambda: node.poll() is None)
-    except BagError:
-        print(_log_tail(paths['node.log']), file=sys.stderr)
-        raise
+    except NodeStartError:
+        raise                   # its message has the exit code or the wait, and the log's end
+    except BagError as err:
+        if node.poll() is None:
+            print(_log_tail(paths['node.log']), file=sys.stderr)
+            raise
+        raise BagError(f'{err} ({exit_status(node.returncode)})' + quote_tail(
+            str(paths['node.log']), last_lines(paths['node.log']))) from None
     finally:
         exited_early = node.poll() is not None
         node_status = stop_node(node)
@@ -125,6 +155,20 @@ def run_demo(out: Path, rate: float | None = None, discovery_timeout: float = 60
     for name, path in paths.items():
         print(f'  {name:<16} {path}')
     return _failed(failures)
+
+
+def _echo_node_line(line: str):
+    """Echo one of the node's log lines while waiting for it to be ready (not the noise)."""
+    match = ROS_LOG_LINE.match(line)
+    if match is None:
+        return
+    level, message = match['level'], match['message']
+    text = message if level == 'INFO' else f'{level}: {message}'
+    print(f'demo: node: {text}', flush=True)
+
+
+def _print_progress(seconds: float):
+    print(f'demo: waiting for the node to be ready ({seconds:.0f} s) ...', flush=True)
 
 
 def _failed(failures) -> int:
@@ -166,8 +210,5 @@ def stop_node(node: subprocess.Popen) -> str:
 
 
 def _log_tail(path: Path, lines: int = 20) -> str:
-    try:
-        text = path.read_text(encoding='utf-8', errors='replace').splitlines()[-lines:]
-    except OSError:
-        return ''
-    return '\n'.join(['--- node.log (tail) ---', *text])
+    text = last_lines(path, lines)
+    return '\n'.join(['--- node.log (tail) ---', *text]) if text else ''

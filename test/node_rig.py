@@ -81,6 +81,8 @@ class NodeRig:
 
     def __init__(self, ctx, overrides=()):
         self.namespace = f'/prm{next(_namespaces)}'
+        # In-process: the constructor returns when the node is ready (its kernels compiled),
+        # so the waits below (rh.TIMEOUT) are for DDS only.
         self.node = InverseDynamicsNode(context=ctx, namespace=self.namespace,
                                         parameter_overrides=list(overrides))
         self.spinner = rh.Spinner(ctx, self.node)

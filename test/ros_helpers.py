@@ -7,7 +7,9 @@ real rclpy, no mocks.
 Every test module that talks ROS uses its own domain id and keeps DDS on this machine
 (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST); ``ros_context`` gives it an rclpy Context of its
 own for that domain.  Nothing here sleeps for a fixed time to make a test pass: waits are
-wait-for-condition loops with generous timeouts (a slow, shared machine).
+wait-for-condition loops with generous timeouts (a slow, shared machine).  A node started as
+a process is waited for in two steps: its own ready line (``wait_ready``, READY_TIMEOUT: a
+first start after an install compiles the core kernels), then DDS (TIMEOUT).
 """
 from __future__ import annotations
 
@@ -31,6 +33,7 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
+from rrrp_dynamics import live_replay
 from rrrp_dynamics.executor import SetpointExecutor
 from rrrp_dynamics.setpoints import stamp_ns  # noqa: F401  (the package's, re-exported)
 from sensor_msgs.msg import JointState
@@ -38,7 +41,8 @@ from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
 
 SEC = 1_000_000_000
-TIMEOUT = 60.0                  # s, for any single wait
+TIMEOUT = 60.0                  # s, for any single wait (DDS: discovery, messages, services)
+READY_TIMEOUT = live_replay.READY_TIMEOUT   # s, for a started node's ready line (compiles)
 NODE_NAME = 'inverse_dynamics_node'
 
 
@@ -74,12 +78,14 @@ def running_node(domain_id: int, log: Path, *ros_args):
     """
     Run the console script in a subprocess in ``domain_id``; its output goes to ``log``.
 
-    Stopped with SIGINT at the end; it must exit with 0.
+    Given when it has logged its ready line (DDS discovery is the test's to wait for);
+    stopped with SIGINT at the end; it must exit with 0.
     """
     with open(log, 'wb') as stream:
         process = subprocess.Popen([node_script(), '--ros-args', *ros_args], stdout=stream,
                                    stderr=subprocess.STDOUT, env=subprocess_env(domain_id))
     try:
+        wait_ready(process, log)
         yield process
     finally:
         process.send_signal(signal.SIGINT)
@@ -120,6 +126,20 @@ def wait_until(predicate, what, timeout=TIMEOUT, interval=0.0002):
         if time.monotonic() > deadline:
             raise AssertionError(f'timed out after {timeout:g} s waiting for {what}')
         time.sleep(interval)
+
+
+def wait_ready(process, output, timeout=READY_TIMEOUT) -> float:
+    """
+    Wait until a node started as ``process`` logs its ready line; the seconds waited.
+
+    ``output``: its log file (a path) or the pipe its log goes to (not read from before:
+    what follows the ready line stays in it).  AssertionError at once when the node exits
+    first (its exit code, the end of its log), or after ``timeout`` (what was waited for).
+    """
+    try:
+        return live_replay.wait_for_ready_line(output, process, timeout)
+    except live_replay.NodeStartError as err:
+        raise AssertionError(str(err)) from None
 
 
 def node_script() -> str:

@@ -328,6 +328,12 @@ def live_node(ros_environment, tmp_path_factory):
         process = subprocess.Popen([str(script), '--ros-args', '-p', 'sync_policy:=exact'],
                                    stdout=stream, stderr=subprocess.STDOUT,
                                    env={**os.environ, **ROS_ENV})
+    try:                        # its own readiness first (a first start compiles), then DDS
+        live_replay.wait_for_ready_line(log, process, live_replay.READY_TIMEOUT)
+    except BaseException:
+        process.kill()
+        process.wait()
+        raise
     yield process
     process.send_signal(signal.SIGINT)
     try:

@@ -1052,6 +1052,7 @@ def test_console_script_starts_answers_and_stops_cleanly(context, tmp_path, form
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             env=rh.subprocess_env(DOMAIN_ID))
     try:
+        rh.wait_ready(proc, proc.stderr)
         efforts = _answers(context, namespace, proc)
         assert_close(efforts.effort, [HOME_FORCE] * 6, tol=1e-5)
     finally:

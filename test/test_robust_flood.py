@@ -247,6 +247,7 @@ def test_flood_30_s_memory_bounded_and_the_node_answers_afterwards(context, tmp_
             stdout=stream, stderr=subprocess.STDOUT, env=rh.subprocess_env(DOMAIN_ID))
     probe = flooder = sampler = None
     try:
+        rh.wait_ready(proc, log)
         probe = rh.Probe(context, namespace, outputs=False, diagnostics=True)
         watch = OutputWatch(probe.node, namespace, load_model(MODEL_FILE).max_actuator_force)
         flooder = Flooder(context, namespace, start_stamp=10_000 * SEC)

@@ -104,7 +104,7 @@ class Background:
 
     def wait_for(self, needle, what):
         rh.wait_until(lambda: needle in self.output() or self.proc.poll() is not None, what,
-                      timeout=TIMEOUT, interval=0.05)
+                      timeout=rh.READY_TIMEOUT, interval=0.05)
         assert needle in self.output(), self.output()
 
     def ctrl_c(self, times=1, gap=0.005):

@@ -123,11 +123,7 @@ def test_a_second_sigint_during_shutdown_exits_0_without_a_traceback(second_afte
     proc = subprocess.Popen([rh.node_script(), '--ros-args', '-r', '__ns:=/way_sigint'],
                             stderr=subprocess.PIPE, text=True, env=rh.subprocess_env(DOMAIN_ID))
     try:
-        lines = []
-        while not any('ready' in line for line in lines):
-            line = proc.stderr.readline()
-            assert line, ''.join(lines)
-            lines.append(line)
+        rh.wait_ready(proc, proc.stderr)
         proc.send_signal(signal.SIGINT)
         if second_after == 'burst':               # one every 2 ms until it has gone
             for _ in range(500):
