@@ -9,20 +9,26 @@ STAMP := $(VENV)/.installed-stamp
 export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 export ROS_DOMAIN_ID ?= 42
 
-.PHONY: venv demo test ros-test bench colcon clean
+.PHONY: venv kernels demo test ros-test bench colcon clean
 
 $(STAMP): setup.py setup.cfg package.xml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
 	$(BIN)/pip install --quiet -e '.[ros,bag,plot,test]'
+	$(BIN)/rrrp-dynamics compile
 	touch $(STAMP)
 
 venv: $(STAMP)
 
-demo: $(STAMP)
+# The compiled core kernels, for the sources as they are now (after an edit: a compile with
+# its progress; else a load of under a second).
+kernels: $(STAMP)
+	$(BIN)/rrrp-dynamics compile
+
+demo: kernels
 	$(BIN)/rrrp-dynamics demo --out demo_output
 
-test: $(STAMP)
+test: kernels
 	$(BIN)/python -m pytest -q test
 
 # The ROS way: colcon build and colcon test in a temporary workspace on a stand-in ROS 2
@@ -30,7 +36,7 @@ test: $(STAMP)
 ros-test:
 	.ci/ros-test
 
-bench: $(STAMP)
+bench: kernels
 	$(BIN)/python bench/pipeline.py
 	$(BIN)/python bench/batch.py --setpoints 50000
 	$(BIN)/python bench/node_latency.py

@@ -1,6 +1,11 @@
 from glob import glob
+import os
+import subprocess
+import sys
 
 from setuptools import find_packages, setup
+from setuptools.command.install import install
+
 
 package_name = 'rrrp_dynamics'
 
@@ -23,6 +28,32 @@ LINTERS = [
 ]
 ROSBAGS = 'rosbags>=0.11,<0.12'     # no rosdep key: pip install on a ROS machine too
 
+
+class InstallAndCompile(install):
+    """
+    install, then compile the core kernels into the installed package (``colcon build``).
+
+    The first start of the node then loads them instead of compiling for half a minute.
+    Skipped, with a line saying so, for a staged install (a wheel, a DESTDIR package: the
+    kernels are for the machine that runs them), with RRRP_SKIP_COMPILE=1, or when the
+    build's Python lacks the package's dependencies; the first start compiles instead.
+    """
+
+    def run(self):
+        super().run()
+        if self.root or os.environ.get('RRRP_SKIP_COMPILE'):
+            print('rrrp_dynamics: kernels not compiled at install (staged install or '
+                  'RRRP_SKIP_COMPILE): the first start compiles them')
+            return
+        env = dict(os.environ, PYTHONPATH=os.pathsep.join(
+            filter(None, [self.install_lib, os.environ.get('PYTHONPATH')])))
+        done = subprocess.run([sys.executable, '-m', 'rrrp_dynamics.cli', 'compile'],
+                              env=env, cwd=self.install_lib)
+        if done.returncode:
+            print('rrrp_dynamics: warning: the kernels were not compiled at install (exit '
+                  f'code {done.returncode}): the first start compiles them')
+
+
 setup(
     name=package_name,
     version='0.1.0',
@@ -40,7 +71,8 @@ setup(
         'plot': ['matplotlib'],
         'test': ['pytest', 'hypothesis', ROSBAGS, 'matplotlib', *LINTERS],
     },
-    zip_safe=False,                  # numba caches compiled kernels beside the sources
+    zip_safe=False,                  # the compiled kernels are kept beside the sources
+    cmdclass={'install': InstallAndCompile},
     maintainer='rrrp_dynamics maintainers',
     maintainer_email='maintainers@rrrp-dynamics.invalid',
     description='Online inverse-dynamics feedforward for a 6-RR-RP-RR parallel manipulator.',

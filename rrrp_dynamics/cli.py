@@ -10,7 +10,8 @@ The command line, ``rrrp-dynamics``: the top of the package (nothing imports it)
     rrrp-dynamics replay IN_BAG --out OUT_BAG [--offline | --live] [--rate-scale S] ...
     rrrp-dynamics compare BAG_A BAG_B [--tol N]
     rrrp-dynamics plot BAG_OR_CSV --out FILE.png [--compare OTHER_BAG_OR_CSV]
-    rrrp-dynamics demo [--out DIR] [--rate HZ]
+    rrrp-dynamics demo [--out DIR] [--rate HZ] [--ready-timeout S]
+    rrrp-dynamics compile [--check]
 
 Builds the argparse parser, registers every subcommand and turns its options into calls of
 the tools (``solve``, ``input_bags``, ``replay``, ``live_replay``, ``compare``, ``plot``,
@@ -34,6 +35,7 @@ import sys
 
 from . import compare as compare_tool
 from . import demo as demo_tool
+from . import kernel_cache
 from . import plot as plot_tool
 from . import setpoints
 from .csv_io import INPUT_COLUMNS, InputFileError, OUTPUT_COLUMNS, write_forces_csv
@@ -48,10 +50,16 @@ from .rosbag_io import (BAG_FORMATS, BagError, CUSTOM_SOURCE, make_bag, recorded
 from .solve import paper_forces, result_header, solve_file
 
 
+#: Commands that never run a kernel (no compile before them).
+_NO_KERNELS = ('compare', 'plot', 'compile')
+
+
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
+        if args.command not in _NO_KERNELS:
+            prepare_kernels()
         return args.run(args)
     except BrokenPipeError:                       # e.g. `rrrp-dynamics paper | head`
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
@@ -96,7 +104,73 @@ def build_parser() -> argparse.ArgumentParser:
     add_drive_option(solve)
     solve.set_defaults(run=run_solve)
     add_bag_commands(sub)
+    compile_kernels = sub.add_parser(
+        'compile', help='compile the core kernels into their cache now (the install step '
+                        'runs it; without it the first start compiles)')
+    compile_kernels.add_argument('--check', action='store_true',
+                                 help='only say whether they are compiled (exit 1: not yet)')
+    compile_kernels.set_defaults(run=run_compile)
     return parser
+
+
+# ----- the compiled kernels --------------------------------------------------------------
+class _Progress:
+    """Compile progress on stderr: its lines, and on a terminal a line that ticks."""
+
+    def __init__(self):
+        import threading
+        import time
+        self._tty, self._time = sys.stderr.isatty(), time
+        self._last, self._since = '', time.monotonic()
+        self._done = threading.Event()
+        if self._tty:
+            threading.Thread(target=self._tick, daemon=True).start()
+
+    def __call__(self, line: str):
+        self._last, self._since = line, self._time.monotonic()
+        print(('\r\033[K' if self._tty else '') + f'rrrp-dynamics: {line}', file=sys.stderr,
+              flush=True)
+
+    def _tick(self):
+        while not self._done.wait(1.0):
+            print(f'\r\033[Krrrp-dynamics: … {self._time.monotonic() - self._since:.0f} s',
+                  end='', file=sys.stderr, flush=True)
+
+    def close(self):
+        self._done.set()
+        if self._tty:
+            print('\r\033[K', end='', file=sys.stderr, flush=True)
+
+
+def prepare_kernels() -> dict:
+    """Load the core kernels; a compile (first start) says so, with its progress."""
+    from . import dynamics  # noqa: F401  (defines every entry kernel)
+    if kernel_cache.compile_needed() is None:
+        return kernel_cache.prepare()
+    progress = _Progress()
+    try:
+        return kernel_cache.prepare(progress)
+    finally:
+        progress.close()
+
+
+def run_compile(args) -> int:
+    directory = kernel_cache.cache_directory()
+    reason = kernel_cache.compile_needed()
+    if args.check:
+        state = (f'are compiled in {directory}' if reason is None
+                 else f'need a compile: {reason}')
+        print(f'rrrp-dynamics: the core kernels {state}')
+        return 0 if reason is None else 1
+    seconds = prepare_kernels()
+    if reason is None:
+        print(f'rrrp-dynamics: the core kernels are compiled already, in {directory} (loaded '
+              f'in {sum(seconds.values()):.2f} s)')
+    else:
+        split = ', '.join(f'{name} {value:.1f} s' for name, value in seconds.items())
+        print(f'rrrp-dynamics: compiled the core kernels in {sum(seconds.values()):.1f} s '
+              f'({split}) into {directory}')
+    return 0
 
 
 def add_bag_commands(sub):
@@ -176,8 +250,12 @@ def add_bag_commands(sub):
                       help='directory for the results (default ./demo_output)')
     demo.add_argument('--rate', type=float, metavar='HZ',
                       help="resample the trajectory at HZ (default: the paper's 31 samples)")
-    demo.add_argument('--discovery-timeout', type=float, default=60.0,
-                      help='seconds to wait for the node to come up (default 60)')
+    demo.add_argument('--ready-timeout', type=float, default=600.0, metavar='S',
+                      help='seconds to wait for the node to log its ready line (a first start '
+                           'compiles its kernels; default 600)')
+    demo.add_argument('--discovery-timeout', type=float, default=60.0, metavar='S',
+                      help='seconds to wait, once the node is ready, for DDS to connect it '
+                           '(default 60)')
     demo.add_argument('--format', choices=tuple(BAG_FORMATS), default='four',
                       help='the input form sent to the node: four topics (default) or the '
                            'one-message setpoint; the other is checked offline')
@@ -331,7 +409,8 @@ def run_plot(args) -> int:
 
 
 def run_demo(args) -> int:
-    return demo_tool.run_demo(args.out, args.rate, args.discovery_timeout, args.format)
+    return demo_tool.run_demo(args.out, args.rate, args.discovery_timeout, args.format,
+                              ready_timeout=args.ready_timeout)
 
 
 if __name__ == '__main__':

@@ -2,10 +2,11 @@
 Inverse dynamics of the whole manipulator: the Python face of the compiled core.
 
 ``InverseDynamics.solve`` checks the shapes of one setpoint, copies it into a preallocated
-input vector and calls one compiled kernel (``newton_euler.solve_setpoint``: validation,
-IK, link motion, the Newton–Euler system A·x = b of paper Eqs. 14–24 and its solve); errors
-come back as status codes and are raised here as the typed errors of ``errors``.
-``solve_batch`` runs the same kernel over the rows of a table in parallel.  Numbering of the
+input vector and calls one compiled kernel (``newton_euler.solve_rows`` on that one row:
+validation, IK, link motion, the Newton–Euler system A·x = b of paper Eqs. 14–24 and its
+solve); errors come back as status codes and are raised here as the typed errors of
+``errors``.  ``solve_batch`` runs the same kernel over contiguous parts of a table in
+threads of its own (the kernel releases the GIL).  Numbering of the
 unknowns and the equations: see ``newton_euler``.  The sparsity pattern of A (CSC) is built
 once, here, with numpy; the ``direct`` solver factorises A with scipy's sparse LU.
 
@@ -17,6 +18,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from functools import cached_property
 import math
+import threading
 import time
 
 import numba
@@ -41,6 +43,9 @@ _SOLVER_CODES = {'gmres': ne.GMRES, 'direct': ne.DIRECT, 'block': ne.BLOCK}
 #: starts cold: IK from q_home, no GMRES history); a shorter table is one stream, solved
 #: exactly as ``solve`` one row after the other would.
 BATCH_MIN_ROWS = 256
+#: solve_batch's threads by default: NUMBA_NUM_THREADS, else the CPUs numba sees.
+BATCH_THREADS = numba.config.NUMBA_NUM_THREADS
+_NO_ROWS = np.empty((0, ne.ROW_SIZE))
 
 
 def force_column(joint_block: int, leg: int, component: int) -> int:
@@ -181,24 +186,26 @@ class InverseDynamics:
             self._settings, _SOLVER_CODES[solver],
             formulation == 'exact')
         # The stream's state and work arrays (the kernel fills them in place).
-        self._counters = np.zeros(ne.COUNTERS, dtype=np.int64)
-        self._history = np.zeros((3, self.size))
-        self._preconditioner = (np.zeros((N_LEGS, 5, 3)), np.zeros((N_LEGS, 5, 3, 3)),
-                                np.zeros((N_LEGS, ne.LEG_UNKNOWNS, ne.LEG_UNKNOWNS)),
-                                np.zeros((N_LEGS, ne.LEG_UNKNOWNS), dtype=np.int64),
-                                np.zeros((N_LEGS, ne.LEG_UNKNOWNS)), np.zeros((6, 6)),
-                                np.zeros(6, dtype=np.int64))
-        self._rhs = np.zeros(self.size)
-        self._q_history = np.zeros((3, N_LEGS * 6))       # the last IK solutions, flat
-        self._stream = ((self.kinematics.warm, self.kinematics.warm_inverse, self._q_history,
-                         self._counters, self._history) + self._preconditioner
-                        + (self._data, self._rhs))
+        self._stream = self._new_stream(self.kinematics.warm, self.kinematics.warm_inverse)
+        (_, _, self._q_history, self._counters, self._history, *self._preconditioner,
+         self._data, self._rhs) = self._stream
         self._kernel_arguments = self._model_arrays + self._stream
         self._out_size = MOTION_SIZE + 6 + self.size      # motion, actuator forces, x
-        self._inputs = np.zeros(ne.INPUT_SIZE)
-        self._stats = np.zeros(2)
+        self._inputs = np.zeros((1, ne.INPUT_SIZE))
+        self._stats = np.zeros(ne.STATS_SIZE)
         self._info = np.zeros(INFO_SIZE)
         self.reset()
+
+    def _new_stream(self, q_warm, inverse_warm):
+        """Return a new stream's state and work arrays in the kernel's order (cold)."""
+        return ((q_warm, inverse_warm, np.zeros((3, N_LEGS * 6)),    # the last IK solutions
+                 np.zeros(ne.COUNTERS, dtype=np.int64), np.zeros((3, self.size)))
+                + (np.zeros((N_LEGS, 5, 3)), np.zeros((N_LEGS, 5, 3, 3)),   # preconditioner
+                   np.zeros((N_LEGS, ne.LEG_UNKNOWNS, ne.LEG_UNKNOWNS)),
+                   np.zeros((N_LEGS, ne.LEG_UNKNOWNS), dtype=np.int64),
+                   np.zeros((N_LEGS, ne.LEG_UNKNOWNS)), np.zeros((6, 6)),
+                   np.zeros(6, dtype=np.int64))
+                + (np.zeros(len(self._src)), np.zeros(self.size)))   # A's values, b
 
     def reset(self):
         """Forget warm starts: the next setpoint starts IK at q_home and GMRES at x = 0."""
@@ -295,7 +302,7 @@ class InverseDynamics:
         O_P) that the surroundings apply ON the platform (default none); gravity: override
         of the instance's gravity.  Raises InputError, KinematicsError or SolverError.
         """
-        inputs = self._inputs
+        inputs = self._inputs[0]
         inputs[0:3] = _vector(position, 3, 'position')
         inputs[12:18] = _vector(twist, 6, 'twist')
         inputs[18:24] = _vector(accel, 6, 'acceleration')
@@ -306,8 +313,9 @@ class InverseDynamics:
         inputs[30:33] = self.gravity if gravity is None else _vector(gravity, 3, 'gravity')
         kind = _put_orientation(inputs, orientation)
         out = np.empty(self._out_size)
-        kernel = ne.solve_setpoint.compiled()
-        status = kernel(inputs, kind, *self._kernel_arguments, out, self._stats, self._info)
+        kernel = ne.solve_rows.compiled()
+        status = kernel(self._inputs, kind, *self._kernel_arguments, 0, 1, out, self._stats,
+                        self._info, _NO_ROWS)
         if status == ne.NEEDS_FACTORISATION:
             status = self._solve_direct(out)
         if status != ne.OK:
@@ -337,16 +345,17 @@ class InverseDynamics:
                       self._counters, self._history, self._stats, self._info)
 
     def solve_batch(self, positions, orientations, twists, accels, wrenches=None,
-                    gravity=None) -> BatchResult:
+                    gravity=None, *, threads: int | None = None) -> BatchResult:
         """
         Solve the inverse dynamics of N setpoints in parallel.
 
         Inverse dynamics of N setpoints (leading axis N on every argument; orientations
         as quaternions (N, 4) or matrices (N, 3, 3)), in parallel over contiguous chunks of
-        rows, one chunk a thread (numba's thread count: NUMBA_NUM_THREADS or
-        numba.set_num_threads), each chunk warm-started along its rows.  ``direct`` solves
-        one row after the other.  Raises the error of the first bad row in row order; the
-        error's ``row`` attribute is that row's index.
+        rows, one chunk a thread (``threads``, default BATCH_THREADS: NUMBA_NUM_THREADS or
+        the CPUs), each chunk a stream of its own, warm-started along its rows; the
+        instance's own stream is not touched, so threads may call this at once.  ``direct``
+        solves one row after the other.  Raises the error of the first bad row in row
+        order; the error's ``row`` attribute is that row's index.
         """
         positions = _vector(positions, 3, 'position', batch=True)
         count = positions.shape[0]
@@ -366,25 +375,54 @@ class InverseDynamics:
         else:
             raise InputError(f'orientation must be quaternions {(count, 4)} or rotation '
                              f'matrices {(count, 3, 3)}, got shape {orientations.shape}')
-        forces, q = np.empty((count, 6)), np.empty((count, N_LEGS, 6))
-        qd, qdd = np.empty((count, N_LEGS, 6)), np.empty((count, N_LEGS, 6))
-        iterations, residual = np.zeros(count, dtype=np.int64), np.zeros(count)
+        threads = BATCH_THREADS if threads is None else int(threads)
+        if threads < 1:
+            raise ValueError(f'threads must be ≥ 1, got {threads}')
         if self.solver == 'direct':
+            forces, q = np.empty((count, 6)), np.empty((count, N_LEGS, 6))
+            qd, qdd = np.empty((count, N_LEGS, 6)), np.empty((count, N_LEGS, 6))
+            iterations, residual = np.zeros(count, dtype=np.int64), np.zeros(count)
             self._solve_rows_directly(inputs, kind, forces, q, qd, qdd, iterations, residual)
             return BatchResult(forces, q, iterations, residual, qd, qdd,
                                None if self.model.drive is None
                                else self._motor(forces, q, qd, qdd))
-        else:
-            chunks = max(1, min(count // BATCH_MIN_ROWS, numba.get_num_threads()))
-            bounds = np.linspace(0, count, chunks + 1).round().astype(np.int64)
-            failed = np.zeros(chunks, dtype=np.int64)
-            infos = np.zeros((chunks, INFO_SIZE + 1))
-            kernel = ne.solve_rows.compiled()
-            bad = count
-            if kernel(inputs, kind, *self._model_arrays, bounds, forces, q, qd, qdd, iterations,
-                      residual, failed, infos):
-                chunk = int(np.flatnonzero(failed)[0])
-                bad = int(infos[chunk, -1])
+        rows = np.empty((count, ne.ROW_SIZE))
+        chunks = max(1, min(count // BATCH_MIN_ROWS, threads))
+        bounds = np.linspace(0, count, chunks + 1).round().astype(np.int64)
+        outcomes = [None] * chunks      # (status, first row not done, info) or an exception
+        kernel = ne.solve_rows.compiled()
+
+        def run(chunk):
+            start, stop = int(bounds[chunk]), int(bounds[chunk + 1])
+            try:
+                stream = self._new_stream(self.model.q_home.astype(float),
+                                          np.empty((N_LEGS, 6, 6)))
+                stats, info = np.zeros(ne.STATS_SIZE), np.zeros(INFO_SIZE)
+                status = kernel(inputs, kind, *self._model_arrays, *stream, start, stop,
+                                np.empty(self._out_size), stats, info, rows)
+                outcomes[chunk] = (status, start + int(stats[2]), info)
+            except BaseException as err:    # noqa: B036 — re-raised in the calling thread
+                outcomes[chunk] = err
+
+        workers = [threading.Thread(target=run, args=(chunk,), daemon=True)
+                   for chunk in range(1, chunks)]
+        for worker in workers:
+            worker.start()
+        try:
+            run(0)
+        finally:
+            for worker in workers:
+                worker.join()
+        for outcome in outcomes:
+            if isinstance(outcome, BaseException):
+                raise outcome
+        failed = [outcome for outcome in outcomes if outcome[0] != ne.OK]
+        bad = failed[0][1] if failed else count
+        fields = [rows[:, a:b] for a, b in zip(ne.ROW_OFFSETS, ne.ROW_OFFSETS[1:])]
+        forces = np.ascontiguousarray(fields[0])
+        q, qd, qdd = (np.ascontiguousarray(f).reshape(count, N_LEGS, 6) for f in fields[1:4])
+        iterations = fields[4][:, 0].astype(np.int64)
+        residual = np.ascontiguousarray(fields[5][:, 0])
         motor = None
         if self.model.drive is not None:     # the rows before the first failure, in order
             motor = motor_outputs(self.model.drive, forces[:bad], q[:bad, :, 3],
@@ -401,7 +439,7 @@ class InverseDynamics:
                     raise
         if bad < count:
             try:
-                self._raise(int(failed[chunk]), infos[chunk, :INFO_SIZE], inputs[bad])
+                self._raise(int(failed[0][0]), failed[0][2], inputs[bad])
             except (InputError, KinematicsError, SolverError) as err:
                 err.row = bad
                 raise

@@ -21,6 +21,7 @@ import math
 from numba import njit
 import numpy as np
 
+from . import kernel_cache
 from .errors import KinematicsError
 from .model import Model, N_LEGS
 from .rotation import cross
@@ -53,37 +54,24 @@ PLATFORM_SINGULARITY = 6
 #: info = [leg (0-based), figure, iterations, q of that leg (6)].
 INFO_SIZE = 9
 
-_COMPILE = {'cache': True, 'error_model': 'numpy', 'fastmath': False}
-
-
-class EntryKernel:
-    """
-    A kernel called from Python: numba with an explicit signature, compiled when first used.
-
-    Compiling (or loading from numba's on-disk cache) at the first call instead of at the
-    import keeps a process from loading the kernels it does not use; ``compiled()`` returns
-    numba's dispatcher itself, for the hot path.
-    """
-
-    def __init__(self, signature, function, options):
-        self.signature, self.py_func, self.options = signature, function, options
-        self.__name__, self.__doc__ = function.__name__, function.__doc__
-        self._dispatcher = None
-
-    def compiled(self):
-        """Return the compiled kernel (compile it, or load it from the cache, first)."""
-        if self._dispatcher is None:
-            self._dispatcher = njit(self.signature, **self.options)(self.py_func)
-        return self._dispatcher
-
-    def __call__(self, *args):
-        """Call the compiled kernel."""
-        return self.compiled()(*args)
+# Not numba's own cache: it keys a function by its own file alone, so it would keep code
+# inlined from a file edited since; the entry kernels are cached whole (kernel_cache).
+_COMPILE = {'error_model': 'numpy', 'fastmath': False}
 
 
 def entry(signature, **options):
-    """Decorate a kernel that Python calls: an EntryKernel of this signature."""
-    return lambda function: EntryKernel(signature, function, {**_COMPILE, **options})
+    """Decorate a kernel that Python calls: kernel_cache's EntryKernel of this signature."""
+    return kernel_cache.entry(signature, **{**_COMPILE, **options})
+
+
+@njit(**_COMPILE)
+def copy_into(dst, src):
+    """dst[...] = src for C-contiguous arrays of one size, element by element."""
+    # numba compiles every array-to-array slice assignment with a shape-mismatch error
+    # function of its own, which costs the cold compile about a second each.
+    flat_dst, flat_src = dst.reshape(dst.size), src.reshape(src.size)
+    for k in range(flat_src.size):
+        flat_dst[k] = flat_src[k]
 
 
 # ----- one leg -------------------------------------------------------------------------
@@ -422,7 +410,8 @@ def setpoint_kinematics(position, rotation, twist, accel, q, jac_inv, have_inver
             wrapped = offset - 2 * math.pi * math.floor((offset + math.pi) / (2 * math.pi))
             if abs(wrapped) >= math.pi / 2:
                 info[0] = j
-                info[3:9] = q[j]
+                for i in range(6):
+                    info[3 + i] = q[j, i]
                 return IK_OTHER_BRANCH
     for j in range(N_LEGS):
         if not lengths[2] <= q[j, ACTUATED_JOINT] <= lengths[3]:

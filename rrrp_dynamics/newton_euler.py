@@ -25,14 +25,13 @@ raises the typed errors from them.
 Core (no ROS): imports ``kinematics``, ``model``, ``rotation``; numba.
 """
 import math
-import os
 
-import numba
-from numba import njit, prange
+from numba import njit
 import numpy as np
 
-from .kinematics import (ACTUATED_JOINT, entry, MODEL_SIGNATURE, MOTION_OFFSETS, MOTION_SIZE,
-                         motion_views, OK, setpoint_kinematics, within_extrapolation_limit)
+from .kinematics import (ACTUATED_JOINT, copy_into, entry, MODEL_SIGNATURE, MOTION_OFFSETS,
+                         MOTION_SIZE, motion_views, OK, setpoint_kinematics,
+                         within_extrapolation_limit)
 from .model import N_LEGS
 from .rotation import QUATERNION_NORM_TOLERANCE, unit_quaternion_to_matrix
 
@@ -72,11 +71,7 @@ GMRES_MAX_ITERATIONS = 60
 HISTORY, PRECONDITIONED, FEWEST, EXCESS, FACTORISATIONS, HAVE_INVERSE, Q_HISTORY = range(7)
 COUNTERS = 8
 
-_COMPILE = {'cache': True, 'error_model': 'numpy', 'fastmath': False}
-if 'NUMBA_THREADING_LAYER' not in os.environ:
-    # A fork-safe layer (workqueue here, tbb where installed): the parallel batch kernel
-    # must keep working in processes that fork (GNU OpenMP aborts a forked child).
-    numba.config.THREADING_LAYER = 'forksafe'
+_COMPILE = {'error_model': 'numpy', 'fastmath': False}      # as kinematics' (no cache)
 
 
 # ----- assembly ------------------------------------------------------------------------
@@ -709,7 +704,7 @@ def setpoint(inputs, orientation_kind, base_frames, base_points, platform_frames
     q_flat = out[MOTION_OFFSETS[0]:MOTION_OFFSETS[1]]           # q of the motion, flat
     warm_start(q_history, counters[Q_HISTORY], q_flat)
     if not within_extrapolation_limit(q, q_warm):
-        q[:, :] = q_warm
+        copy_into(q, q_warm)
     jac_inv = inverse_warm.copy()
     status = setpoint_kinematics(position, rotation, twist, accel, q, jac_inv,
                                  counters[HAVE_INVERSE] != 0, base_frames, base_points,
@@ -720,8 +715,8 @@ def setpoint(inputs, orientation_kind, base_frames, base_points, platform_frames
         counters[Q_HISTORY] = 0
         return status
     counters[Q_HISTORY] = remember(q_history, counters[Q_HISTORY], q_flat)
-    q_warm[:, :] = q
-    inverse_warm[:, :, :] = jac_inv
+    copy_into(q_warm, q)
+    copy_into(inverse_warm, jac_inv)
     counters[HAVE_INVERSE] = 1
     assemble(rot, org, src, sign, data)
     right_hand_side(position, rotation, twist, accel, wrench, gravity, mass, inertia, platform,
@@ -762,20 +757,61 @@ _MODEL = (f'{MODEL_SIGNATURE}, {_F1}, {_F2}, {_F1}, {_I1}, {_F1}, {_I1}, {_I1}, 
 _STREAM = f'{_F2}, {_F3}, {_F2}, {_I1}, {_F2}, {_PRECONDITIONER}, {_F1}, {_F1}'
 
 
-@entry(f'int64({_F1}, int64, {_MODEL}, {_STREAM}, {_F1}, {_F1}, {_F1})')
-def solve_setpoint(inputs, orientation_kind, base_frames, base_points, platform_frames,
-                   platform_points, q_home, com_local, jacobian_scale, inverse_scale,
-                   twist_scale, lengths, mass, inertia, platform, src, sign, indices, indptr,
-                   settings, solver, exact, q_warm, inverse_warm, q_history, counters, history,
-                   joint_origins, joint_axes, leg_lu, leg_pivots, leg_n, platform_lu,
-                   platform_pivots, data, rhs, out, stats, info):
-    """``setpoint`` compiled for the calls from Python (InverseDynamics.solve)."""
-    return setpoint(inputs, orientation_kind, base_frames, base_points, platform_frames,
-                    platform_points, q_home, com_local, jacobian_scale, inverse_scale,
-                    twist_scale, lengths, mass, inertia, platform, src, sign, indices, indptr,
-                    settings, solver, exact, q_warm, inverse_warm, q_history, counters,
-                    history, joint_origins, joint_axes, leg_lu, leg_pivots, leg_n, platform_lu,
-                    platform_pivots, data, rhs, out, motion_views(out), stats, info)
+#: One row of a batch's results (``solve_rows``' rows): the actuator forces, q, q̇, q̈ of
+#: every joint, the solver's iterations and the residual.
+ROW_LAYOUT = (('forces', (6,)), ('q', (N_LEGS, 6)), ('qd', (N_LEGS, 6)), ('qdd', (N_LEGS, 6)),
+              ('iterations', ()), ('residual', ()))
+ROW_OFFSETS = tuple(int(sum(np.prod(shape) for _, shape in ROW_LAYOUT[:k]))
+                    for k in range(len(ROW_LAYOUT) + 1))
+ROW_SIZE = ROW_OFFSETS[-1]
+#: stats of ``solve_rows``: the last row's iterations and residual, the rows done.
+STATS_SIZE = 3
+
+
+# The one compiled entry that runs ``setpoint``: solve() calls it on one row, solve_batch on
+# contiguous parts of a table from threads of its own (nogil).  A second entry linking
+# ``setpoint`` would compile and optimise all of it a second time.
+@entry(f'int64({_F2}, int64, {_MODEL}, {_STREAM}, int64, int64, {_F1}, {_F1}, {_F1}, {_F2})',
+       nogil=True)
+def solve_rows(inputs, orientation_kind, base_frames, base_points, platform_frames,
+               platform_points, q_home, com_local, jacobian_scale, inverse_scale, twist_scale,
+               lengths, mass, inertia, platform, src, sign, indices, indptr, settings, solver,
+               exact, q_warm, inverse_warm, q_history, counters, history, joint_origins,
+               joint_axes, leg_lu, leg_pivots, leg_n, platform_lu, platform_pivots, data, rhs,
+               start, stop, out, stats, info, rows):
+    """
+    Run the pipeline over the rows start:stop of a table, as one stream.
+
+    ``setpoint`` on the rows start:stop of inputs in order, each warm-started by the one
+    before (the stream's arrays carry the state), into out (the last row's motion, forces
+    and x).  When rows has rows (ROW_LAYOUT), each row's results are copied into its row
+    there.  stats = [iterations, residual of the last row, rows done]; stops at the first
+    row that fails and returns its status (its figures in info), else OK.
+    """
+    motion = motion_views(out)
+    q, qd, qdd = motion[0], motion[1], motion[2]
+    forces = out[MOTION_SIZE:MOTION_SIZE + 6]
+    keep = rows.shape[0] > 0
+    stats[2] = 0
+    for row in range(start, stop):
+        status = setpoint(inputs[row], orientation_kind, base_frames, base_points,
+                          platform_frames, platform_points, q_home, com_local, jacobian_scale,
+                          inverse_scale, twist_scale, lengths, mass, inertia, platform, src,
+                          sign, indices, indptr, settings, solver, exact, q_warm, inverse_warm,
+                          q_history, counters, history, joint_origins, joint_axes, leg_lu,
+                          leg_pivots, leg_n, platform_lu, platform_pivots, data, rhs, out,
+                          motion, stats, info)
+        if status != OK:
+            return status
+        if keep:
+            results = rows[row]
+            copy_into(results[ROW_OFFSETS[0]:ROW_OFFSETS[1]], forces)
+            copy_into(results[ROW_OFFSETS[1]:ROW_OFFSETS[2]], q)
+            copy_into(results[ROW_OFFSETS[2]:ROW_OFFSETS[3]], qd)
+            copy_into(results[ROW_OFFSETS[3]:ROW_OFFSETS[4]], qdd)
+            results[ROW_OFFSETS[4]], results[ROW_OFFSETS[5]] = stats[0], stats[1]
+        stats[2] += 1
+    return OK
 
 
 @entry(f'int64({_F1}, {_F1}, {_I1}, {_I1}, {_F1}, {_F1}, {_I1}, {_F2}, {_F1}, {_F1})')
@@ -787,57 +823,3 @@ def complete_setpoint(out, rhs, indptr, indices, data, settings, counters, histo
     b_norm = math.sqrt(np.dot(rhs, rhs))
     return finish(x, b_norm, relative_residual(indptr, indices, data, x, rhs, b_norm), 1, rot,
                   settings[0], settings[1], counters, history, forces, stats, info)
-
-
-@entry(f'int64(float64[:, ::1], int64, {_MODEL}, {_I1}, {_F2}, {_F3}, {_F3}, {_F3}, {_I1}, '
-       f'{_F1}, {_I1}, {_F2})', parallel=True)
-def solve_rows(inputs, orientation_kind, base_frames, base_points, platform_frames,
-               platform_points, q_home, com_local, jacobian_scale, inverse_scale, twist_scale,
-               lengths, mass, inertia, platform, src, sign, indices, indptr, settings, solver,
-               exact, bounds, forces, q_out, qd_out, qdd_out, iterations, residuals,
-               failed_rows, infos):
-    """
-    Run the pipeline over the rows of a table, in parallel chunks.
-
-    ``setpoint`` over the rows of a table, in parallel over the contiguous chunks
-    bounds[c]:bounds[c+1], each chunk one stream warm-started along the rows.  A chunk
-    stops at its first failing row: failed_rows[c] = its status, infos[c] its info and
-    row (last entry); returns the number of chunks that failed.
-    """
-    n, nnz = len(indptr) - 1, len(src)
-    chunks = len(bounds) - 1
-    for c in prange(chunks):
-        q_warm, inverse_warm = q_home.copy(), np.empty((N_LEGS, 6, 6))
-        q_history = np.empty((3, N_LEGS * 6))
-        counters = np.zeros(COUNTERS, dtype=np.int64)
-        history = np.zeros((3, n))
-        joint_origins, joint_axes = np.empty((N_LEGS, 5, 3)), np.empty((N_LEGS, 5, 3, 3))
-        leg_lu = np.empty((N_LEGS, LEG_UNKNOWNS, LEG_UNKNOWNS))
-        leg_pivots = np.empty((N_LEGS, LEG_UNKNOWNS), np.int64)
-        leg_n = np.empty((N_LEGS, LEG_UNKNOWNS))
-        platform_lu, platform_pivots = np.empty((6, 6)), np.empty(6, np.int64)
-        data, rhs = np.empty(nnz), np.empty(n)
-        out, stats = np.zeros(MOTION_SIZE + 6 + n), np.zeros(2)
-        motion = motion_views(out)
-        q, qd, qdd = motion[:3]
-        info = infos[c]
-        failed_rows[c] = OK
-        for row in range(bounds[c], bounds[c + 1]):
-            status = setpoint(inputs[row], orientation_kind, base_frames, base_points,
-                              platform_frames, platform_points, q_home, com_local,
-                              jacobian_scale, inverse_scale, twist_scale, lengths, mass,
-                              inertia, platform, src, sign, indices, indptr, settings, solver,
-                              exact, q_warm, inverse_warm, q_history, counters, history,
-                              joint_origins, joint_axes, leg_lu, leg_pivots, leg_n,
-                              platform_lu, platform_pivots, data, rhs, out, motion, stats, info)
-            if status != OK:
-                failed_rows[c] = status
-                info[len(info) - 1] = row
-                break
-            iterations[row], residuals[row] = int(stats[0]), stats[1]
-            forces[row, :] = out[MOTION_SIZE:MOTION_SIZE + 6]
-            q_out[row, :, :], qd_out[row, :, :], qdd_out[row, :, :] = q, qd, qdd
-    failures = 0
-    for c in range(chunks):
-        failures += failed_rows[c] != OK
-    return failures

@@ -71,6 +71,7 @@ from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory, MultiDOFJointTrajectory
 
 from . import cdr
+from . import kernel_cache
 from .dynamics import FORMULATIONS, InverseDynamics, SOLVERS, warm_up
 from .errors import ModelError
 from .executor import SetpointExecutor
@@ -365,6 +366,9 @@ class InverseDynamicsNode(Node):
         self._states_msg = cdr.joint_state(JOINT_STATE_NAMES, effort=False)
         self._trajectory_msg = cdr.JointTrajectoryMessage(ACTUATOR_NAMES)
 
+        # A first start after an install that did not compile them compiles the kernels:
+        # say so, and how long it takes, before the node goes quiet for it.
+        kernel_cache.prepare(self.get_logger().info)
         self.get_logger().info(f'core kernels warmed up in {warm_up(model):.2f} s')
         # Raw subscriptions (CDR bytes, decoded by cdr), the pose last: the executor runs the
         # ready callbacks of one wait in the order the subscriptions were created, so a

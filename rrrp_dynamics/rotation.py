@@ -4,13 +4,15 @@ Rotation helpers: skew, cross products, quaternions (x, y, z, w) and RPY.
 RPY follows spec §1: R = Rz(yaw)·Ry(pitch)·Rx(roll), about the fixed axes of B (as ROS).
 All functions broadcast over leading axes.
 
-Core (no ROS): imports ``errors`` only (and numpy, numba: the quaternion formula is one
-compiled function, used by the kernels of the core and by ``quaternion_to_matrix``).
+Core (no ROS): imports ``errors`` and ``kernel_cache`` (and numpy, numba: the quaternion
+formula is one compiled function, used by the kernels of the core and by
+``quaternion_to_matrix``).
 """
 from numba import njit
 import numpy as np
 
 from .errors import InputError
+from .kernel_cache import entry
 
 #: Quaternions whose norm differs from 1 by more than this are refused (not normalised).
 QUATERNION_NORM_TOLERANCE = 1e-6
@@ -88,11 +90,11 @@ def quaternion_to_matrix(quaternion, tolerance=QUATERNION_NORM_TOLERANCE):
                          'bad_quaternion')
     q = q / norm[..., None]
     rows = np.empty(q.shape[:-1] + (3, 3))
-    unit_quaternions_to_matrices(q.reshape(-1, 4), rows.reshape(-1, 3, 3))
+    unit_quaternions_to_matrices(np.ascontiguousarray(q.reshape(-1, 4)), rows.reshape(-1, 3, 3))
     return rows
 
 
-@njit(cache=True, error_model='numpy')         # typed at its first use, then cached
+@njit(error_model='numpy')         # typed at its first use (kinematics: why no cache)
 def unit_quaternion_to_matrix(x, y, z, w, rotation):
     """Fill the 3×3 ``rotation`` with the matrix of the unit quaternion (x, y, z, w)."""
     rotation[0, 0] = 1 - 2 * (y * y + z * z)
@@ -106,7 +108,7 @@ def unit_quaternion_to_matrix(x, y, z, w, rotation):
     rotation[2, 2] = 1 - 2 * (x * x + y * y)
 
 
-@njit(cache=True, error_model='numpy')
+@entry('void(float64[:, ::1], float64[:, :, ::1])', error_model='numpy')
 def unit_quaternions_to_matrices(quaternions, rotations):
     """Fill rotations[k] with the matrix of the unit quaternion quaternions[k] (x, y, z, w)."""
     for k in range(quaternions.shape[0]):

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import numba
 import numpy as np
 
 from .csv_io import InputFileError, output_columns, read_setpoint_table, write_forces_csv
@@ -71,14 +70,9 @@ def solve_table(dynamics: InverseDynamics, table, lines, path, drive: bool = Fal
     With ``drive``: (N, 12) or (N, 18), the motor torques (and currents) after the forces.
     InputFileError ``FILE:LINE: reason`` for the first row that fails, in file order.
     """
-    threads = numba.get_num_threads()
-    numba.set_num_threads(min(jobs or numba.config.NUMBA_NUM_THREADS,
-                              numba.config.NUMBA_NUM_THREADS))
     try:
         return result_columns(dynamics.solve_batch(
-            table[:, 1:4], table[:, 4:8], table[:, 8:14], table[:, 14:20], table[:, 20:26]),
-            drive)
+            table[:, 1:4], table[:, 4:8], table[:, 8:14], table[:, 14:20], table[:, 20:26],
+            threads=jobs), drive)
     except SetpointError as err:
         raise InputFileError(f'{path}:{lines[err.row]}: {err}') from None
-    finally:
-        numba.set_num_threads(threads)

@@ -3,19 +3,15 @@ The compiled core (issue 10) on every solver and formulation.
 
 Against the virtual-power reference (test_dynamics.py has the closed-form Stewart case and
 the power balance on every solver); typed errors from inside the kernels; the parallel batch
-path (independent of the thread count, first bad row in row order); and a read-only install,
-which must compile into numba's user-wide cache.
+path (independent of the thread count, first bad row in row order, two callers at once).
+The helpers for a read-only install are used by test_kernel_cache.py.
 """
 import os
 from pathlib import Path
-import shutil
 import subprocess
-import sys
-import tempfile
-import time
+import threading
 
 from fuzz_setpoints import long_stroke_model_dict, SINGULAR_YAW
-import numba
 import numpy as np
 import pytest
 import reference_dynamics as ref
@@ -139,13 +135,8 @@ def _table(count):
 def test_batch_results_do_not_depend_on_the_thread_count(solver):
     table = _table(1200)                    # ≥ 2 × BATCH_MIN_ROWS: one chunk per thread
     results = {}
-    threads = numba.get_num_threads()
-    try:
-        for count in sorted({1, 2, threads}):
-            numba.set_num_threads(min(count, numba.config.NUMBA_NUM_THREADS))
-            results[count] = InverseDynamics(solver=solver).solve_batch(*table)
-    finally:
-        numba.set_num_threads(threads)
+    for count in sorted({1, 2, 3}):
+        results[count] = InverseDynamics(solver=solver).solve_batch(*table, threads=count)
     direct = InverseDynamics(solver='direct')
     for k in range(0, 1200, 97):
         expected = direct.solve(*(column[k] for column in table)).actuator_forces
@@ -154,6 +145,25 @@ def test_batch_results_do_not_depend_on_the_thread_count(solver):
         np.testing.assert_allclose(batch.actuator_forces, results[1].actuator_forces, rtol=0,
                                    atol=1e-9, err_msg=f'{count} threads')
         assert np.max(batch.residual) <= 1e-10
+
+
+def test_two_threads_calling_solve_batch_at_once_both_get_their_own_answers():
+    tables = [_table(1200), tuple(column[::-1].copy() for column in _table(1200))]
+    dynamics = InverseDynamics()
+    expected = [dynamics.solve_batch(*table, threads=1).actuator_forces for table in tables]
+    results = [None, None]
+
+    def run(k):
+        results[k] = [dynamics.solve_batch(*tables[k], threads=2).actuator_forces
+                      for _ in range(3)]
+    workers = [threading.Thread(target=run, args=(k,)) for k in range(2)]
+    for worker in workers:
+        worker.start()
+    for worker in workers:
+        worker.join()
+    for k in range(2):
+        for forces in results[k]:
+            np.testing.assert_allclose(forces, expected[k], rtol=0, atol=1e-9)
 
 
 @pytest.mark.parametrize('solver', SOLVERS)
@@ -171,17 +181,6 @@ def test_batch_reports_the_first_bad_row_in_row_order(solver):
     with pytest.raises(KinematicsError) as caught:
         InverseDynamics(solver=solver).solve_batch(positions, quats, twists, accels, wrenches)
     assert caught.value.reason == 'stroke_limit' and caught.value.row == 600
-
-
-_READ_ONLY_SOLVE = """
-import sys, time
-start = time.perf_counter()
-from rrrp_dynamics import InverseDynamics
-import rrrp_dynamics
-assert rrrp_dynamics.__file__.startswith(sys.argv[1]), rrrp_dynamics.__file__
-forces = InverseDynamics().solve([0, 0, 0.295], [0, 0, 0, 1], [0] * 6, [0] * 6).actuator_forces
-print(time.perf_counter() - start, *forces)
-"""
 
 
 def _make_read_only(path):
@@ -208,45 +207,3 @@ def _read_only_command(install, argv):
                     f'directory ({probe.stderr.decode().strip()})')
     return ['unshare', '-m', 'sh', '-c', 'mount --bind -o ro "$0" "$0" && exec "$@"',
             str(install), *argv]
-
-
-def test_a_read_only_install_compiles_into_the_user_wide_cache():
-    """
-    A read-only install compiles into numba's user-wide cache.
-
-    A copy of the package in a read-only directory (as a system install): numba must
-    fall back to its user-wide cache (under $HOME/.cache here) instead of failing, write
-    nothing beside the sources, and load from that cache on the next start.
-    """
-    tmp = Path(tempfile.mkdtemp(prefix='rrrp_read_only_'))
-    try:
-        tmp.chmod(0o755)
-        install = tmp / 'site'
-        shutil.copytree(PACKAGE, install / 'rrrp_dynamics',
-                        ignore=shutil.ignore_patterns('__pycache__'))
-        _make_read_only(install)
-        home = tmp / 'home'
-        home.mkdir()
-        home.chmod(0o777)
-        env = {k: v for k, v in os.environ.items()
-               if not k.startswith('NUMBA_CACHE') and k != 'XDG_CACHE_HOME'}
-        env.update(HOME=str(home), PYTHONPATH=str(install), PYTHONDONTWRITEBYTECODE='1')
-        command = _read_only_command(install, [sys.executable, '-c', _READ_ONLY_SOLVE,
-                                               str(install)])
-        runs = []
-        for _ in range(2):
-            started = time.perf_counter()
-            done = subprocess.run(command, env=env, capture_output=True, text=True,
-                                  timeout=900, cwd=home)
-            assert done.returncode == 0, done.stderr
-            runs.append((time.perf_counter() - started, done.stdout.split()))
-        cached = list(home.rglob('*.nbi'))
-        assert cached, 'no numba index in the user-wide cache'
-        assert not list(install.rglob('*.nb*')), 'numba wrote beside the read-only sources'
-        np.testing.assert_allclose([float(v) for v in runs[1][1][1:]], 16.99994048, atol=1e-8)
-        print(f'read-only install: first run {runs[0][0]:.1f} s (compiles), second '
-              f'{runs[1][0]:.1f} s (cache), {len(cached)} cache indexes')
-    finally:
-        for root, dirs, files in os.walk(tmp):
-            os.chmod(root, 0o755)
-        shutil.rmtree(tmp, ignore_errors=True)
