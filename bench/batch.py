@@ -94,12 +94,12 @@ import sys, time
 t0 = time.perf_counter()
 from rrrp_dynamics.cli import make_dynamics, build_parser
 from rrrp_dynamics.csv_io import read_setpoint_table, write_forces_csv
-from rrrp_dynamics.newton_euler import solve_rows
+from rrrp_dynamics.cli import prepare_kernels
 from rrrp_dynamics.solve import solve_table
 import numpy as np
 args = build_parser().parse_args(['solve', '--input', sys.argv[1], '--output', sys.argv[2]])
 dynamics = make_dynamics(args, args.gravity)
-solve_rows.compiled()                  # the batch kernel, loaded from numba's cache
+prepare_kernels()                      # the kernels, loaded from their cache (as main does)
 t1 = time.perf_counter()
 table, lines = read_setpoint_table(args.input)
 t2 = time.perf_counter()

@@ -303,24 +303,19 @@ def print_batch_times(inputs, repeats):
     """Print solve_batch's wall time on the rows, gmres and block, one and two threads."""
     columns = (inputs[:, 0:3], inputs[:, 3:7], inputs[:, 12:18], inputs[:, 18:24],
                inputs[:, 24:30])
-    threads = numba.get_num_threads()
     print(f'\nsolve_batch of {len(inputs)} points, median / best of {repeats} (ms):')
-    try:
-        for solver in ('gmres', 'block'):
-            dyn = InverseDynamics(solver=solver)
-            for count in (1, 2):
-                numba.set_num_threads(min(count, numba.config.NUMBA_NUM_THREADS))
-                dyn.solve_batch(*columns)
-                times = []
-                for _ in range(repeats):
-                    start = time.perf_counter()
-                    result = dyn.solve_batch(*columns)
-                    times.append(1e3 * (time.perf_counter() - start))
-                print(f'  {solver:<6} {numba.get_num_threads()} thread(s) '
-                      f'{np.median(times):6.1f} / {min(times):6.1f}   solver iterations a point '
-                      f'{np.mean(result.solver_iterations):.2f}')
-    finally:
-        numba.set_num_threads(threads)
+    for solver in ('gmres', 'block'):
+        dyn = InverseDynamics(solver=solver)
+        for count in (1, 2):
+            dyn.solve_batch(*columns, threads=count)
+            times = []
+            for _ in range(repeats):
+                start = time.perf_counter()
+                result = dyn.solve_batch(*columns, threads=count)
+                times.append(1e3 * (time.perf_counter() - start))
+            print(f'  {solver:<6} {count} thread(s) '
+                  f'{np.median(times):6.1f} / {min(times):6.1f}   solver iterations a point '
+                  f'{np.mean(result.solver_iterations):.2f}')
 
 
 def main():

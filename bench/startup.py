@@ -1,14 +1,21 @@
 """
-Start-up time and peak memory of the node and of a one-setpoint script, cold and warm.
+Start-up time and peak memory of the node and of a one-setpoint script, side by side.
 
     python bench/startup.py
 
-Cold: an empty numba cache (NUMBA_CACHE_DIR set to a new temporary directory), so the kernels
-are compiled; warm: the same cache again, so they are loaded.  For the node
-(``inverse_dynamics_node``, ROS_DOMAIN_ID and ROS_AUTOMATIC_DISCOVERY_RANGE as set by the
-caller) the time is from the start of the process to its ``ready`` log line, then it is
-stopped with SIGINT; for ``python -c 'import rrrp_dynamics; ... .solve(...)'`` it is the whole
-process.  Peak RSS is the process's own (wait4).
+Each row is one process (peak RSS its own, wait4), each in a new, empty kernel cache
+(RRRP_KERNEL_CACHE set to a new temporary directory) unless it says otherwise:
+
+  import                      ``python -c 'import rrrp_dynamics.dynamics'``: the whole process
+  cold (compiles)             the first start with no compiled kernels: it compiles them
+  install step                ``rrrp-dynamics compile`` (what make venv and colcon build run),
+                              with its per-kernel split
+  first start after install   the same cache again: the kernels load
+  warm                        once more
+
+For the node (``inverse_dynamics_node``, ROS_DOMAIN_ID and ROS_AUTOMATIC_DISCOVERY_RANGE as set
+by the caller) the time is from the start of the process to its ``ready`` log line, then it
+is stopped with SIGINT; for the script it is the whole process.
 """
 import os
 from pathlib import Path
@@ -31,7 +38,7 @@ def node_to_ready(env):
                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     ready = None
     for line in process.stdout:
-        if 'ready' in line:
+        if ']: ready:' in line:
             ready = time.perf_counter() - start
             break
     process.send_signal(signal.SIGINT)
@@ -42,24 +49,45 @@ def node_to_ready(env):
     return ready, usage.ru_maxrss / 1024
 
 
-def script(env):
-    """Return (seconds of the whole one-setpoint process, peak RSS in MB)."""
+def whole_process(argv, env):
+    """Return (seconds of the whole process, peak RSS in MB, its stderr)."""
     start = time.perf_counter()
-    process = subprocess.Popen([sys.executable, '-c', SCRIPT], env=env,
-                               stdout=subprocess.DEVNULL)
+    process = subprocess.Popen(argv, env=env, stdout=subprocess.DEVNULL,
+                               stderr=subprocess.PIPE, text=True)
+    error = process.stderr.read()
     _, status, usage = os.wait4(process.pid, 0)
     if os.waitstatus_to_exitcode(status):
-        raise SystemExit('the script failed')
-    return time.perf_counter() - start, usage.ru_maxrss / 1024
+        raise SystemExit(f'{argv} failed: {error}')
+    return time.perf_counter() - start, usage.ru_maxrss / 1024, error
+
+
+def script(env):
+    """Return (seconds of the whole one-setpoint process, peak RSS in MB)."""
+    return whole_process([sys.executable, '-c', SCRIPT], env)[:2]
+
+
+def show(name, kind, seconds, rss, note=''):
+    print(f'{name:<20} {kind:<27} {seconds:7.2f} s   peak RSS {rss:6.0f} MB  {note}',
+          flush=True)
 
 
 def main():
+    compile_command = [str(BIN / 'rrrp-dynamics'), 'compile']
+    with tempfile.TemporaryDirectory() as cache:
+        env = dict(os.environ, RRRP_KERNEL_CACHE=cache)
+        seconds, rss, _ = whole_process([sys.executable, '-c', 'import rrrp_dynamics.dynamics'],
+                                        env)
+        show('python', 'import', seconds, rss)
     for name, run in (('node to "ready"', node_to_ready), ('one solve() script', script)):
         with tempfile.TemporaryDirectory() as cache:
-            env = dict(os.environ, NUMBA_CACHE_DIR=cache)
-            for kind in ('cold (compiles)', 'warm (cache)'):
-                seconds, rss = run(env)
-                print(f'{name:<20} {kind:<16} {seconds:7.2f} s   peak RSS {rss:6.0f} MB')
+            show(name, 'cold (compiles)', *run(dict(os.environ, RRRP_KERNEL_CACHE=cache)))
+        with tempfile.TemporaryDirectory() as cache:
+            env = dict(os.environ, RRRP_KERNEL_CACHE=cache)
+            seconds, rss, log = whole_process(compile_command, env)
+            split = [line.split(': ', 1)[1] for line in log.splitlines() if 'kernel ' in line]
+            show(name, 'install step (compile)', seconds, rss, '; '.join(split))
+            show(name, 'first start after install', *run(env))
+            show(name, 'warm', *run(env))
 
 
 if __name__ == '__main__':

@@ -26,11 +26,12 @@ or compile, and says why and for how long before a compile.
 The cache classes live below numba's public API (numba.core.caching); ``entry`` checks what
 it relies on and otherwise falls back to numba's own ``cache=True``, with one warning.
 
-Core (no ROS): imports nothing of the package; numba, llvmlite.
+Core (no ROS): imports nothing of the package; numba.
 """
 from __future__ import annotations
 
 import hashlib
+from importlib import metadata
 import json
 import os
 from pathlib import Path
@@ -40,7 +41,6 @@ import time
 from typing import Callable
 import warnings
 
-import llvmlite
 import numba
 from numba import njit
 
@@ -63,19 +63,28 @@ def cache_key() -> str:
         for module in KERNEL_MODULES:
             digest.update(module.encode() + b'\0')
             digest.update((PACKAGE_DIR / f'{module}.py').read_bytes())
-        digest.update(f'{sys.version}|{numba.__version__}|{llvmlite.__version__}'.encode())
+        digest.update(f'{sys.version}|{numba.__version__}|{_llvmlite_version()}'.encode())
         _state.key = digest.hexdigest()[:16]
     return _state.key
 
 
 def host_cpu() -> dict:
-    """Return the CPU numba compiles for (NUMBA_CPU_NAME / NUMBA_CPU_FEATURES override it)."""
-    import llvmlite.binding as llvm
-    name = numba.config.CPU_NAME or llvm.get_host_cpu_name()
-    features = numba.config.CPU_FEATURES
-    if features is None:
-        features = '' if numba.config.CPU_NAME else llvm.get_host_cpu_features().flatten()
-    return {'name': name, 'features': features}
+    """Return the CPU numba compiles for: its target, name and features (numba's key)."""
+    if _state.cpu is None:
+        try:                                 # numba's own: what it keys its cache by
+            from numba.core.registry import cpu_target
+            triple, name, features = cpu_target.target_context.codegen().magic_tuple()
+        except Exception:  # noqa: BLE001 — internals that differ: a coarser description
+            triple, name, features = platform.machine(), platform.processor(), ''
+        _state.cpu = {'target': triple, 'name': name, 'features': features}
+    return _state.cpu
+
+
+def _llvmlite_version() -> str:
+    try:
+        return metadata.version('llvmlite')
+    except metadata.PackageNotFoundError:
+        return '?'
 
 
 def package_directory() -> Path:
@@ -135,7 +144,7 @@ def write_manifest(seconds: dict, compiled: bool) -> Path | None:
     """Record the kernels' build in cache_directory(); None when it cannot be written."""
     directory = cache_directory()
     manifest = {'key': cache_key(), 'cpu': host_cpu(), 'python': platform.python_version(),
-                'numba': numba.__version__, 'llvmlite': llvmlite.__version__,
+                'numba': numba.__version__, 'llvmlite': _llvmlite_version(),
                 'compiled': compiled,
                 'kernels': {name: round(value, 2) for name, value in seconds.items()},
                 'created': time.strftime('%Y-%m-%dT%H:%M:%S%z')}
@@ -226,7 +235,18 @@ def prepare(report: Callable[[str], None] | None = None, jobs: int | None = None
                    'compiles again (set RRRP_KERNEL_CACHE to a writable directory)')
         elif report is not None:
             report(f'core kernels compiled in {time.perf_counter() - start:.1f} s')
+        _remove_stale_builds()
     return seconds
+
+
+def _remove_stale_builds():
+    """Remove the package's builds of other keys (its own directory: old sources)."""
+    import shutil
+    if cache_directory() != package_directory():
+        return                        # a shared cache may serve other installs: kept
+    for other in package_directory().parent.iterdir():
+        if other.is_dir() and other.name != cache_key():
+            shutil.rmtree(other, ignore_errors=True)
 
 
 def _start_separate_compile():
@@ -246,6 +266,7 @@ def _start_separate_compile():
 # ----- the cache below numba's public API ------------------------------------------------
 class _State:
     key = None
+    cpu = None
     directory = None
     fallback_warned = False
     save_warned = False

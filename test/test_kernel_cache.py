@@ -53,6 +53,7 @@ def table():
     return rows
 
 needed = kernel_cache.compile_needed()
+kernel_cache.prepare()                   # a compile here is the JIT path: this process's code
 rows = table()
 dyn = InverseDynamics()
 stream = [dyn.solve(*row).actuator_forces.tolist() for row in rows]
