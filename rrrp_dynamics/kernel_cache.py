@@ -177,7 +177,7 @@ def compile_needed() -> str | None:
     if others:
         return ('the kernel sources or the numba version changed since the last build in '
                 f'{directory.parent}')
-    return 'first start after an install, or the install step did not compile them'
+    return 'none compiled yet for these sources on this machine'
 
 
 def estimated_seconds() -> float:
