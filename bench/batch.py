@@ -8,7 +8,7 @@ an external wrench), then for each solver and each ``--jobs`` value (0: the defa
 cores) runs the whole process ``rrrp-dynamics solve`` (start-up, CSV parsing, solving,
 writing) and prints setpoints per second, its peak memory and the largest force difference
 to ``direct`` with the first jobs value; then, for the default options, the split of one
-such process into start-up (interpreter, imports, loading the compiled kernels from numba's
+such process into start-up (interpreter, imports, loading the compiled kernels from their
 cache), parse, compute and write, measured inside a process of the same kind.
 """
 import argparse
@@ -94,12 +94,12 @@ import sys, time
 t0 = time.perf_counter()
 from rrrp_dynamics.cli import make_dynamics, build_parser
 from rrrp_dynamics.csv_io import read_setpoint_table, write_forces_csv
-from rrrp_dynamics.cli import prepare_kernels
+from rrrp_dynamics.newton_euler import solve_rows
 from rrrp_dynamics.solve import solve_table
 import numpy as np
 args = build_parser().parse_args(['solve', '--input', sys.argv[1], '--output', sys.argv[2]])
 dynamics = make_dynamics(args, args.gravity)
-prepare_kernels()                      # the kernels, loaded from their cache (as main does)
+solve_rows.compiled()                  # the batch kernel, loaded from its cache
 t1 = time.perf_counter()
 table, lines = read_setpoint_table(args.input)
 t2 = time.perf_counter()

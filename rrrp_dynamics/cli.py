@@ -32,6 +32,8 @@ import math
 import os
 from pathlib import Path
 import sys
+import threading
+import time
 
 from . import compare as compare_tool
 from . import demo as demo_tool
@@ -115,25 +117,22 @@ def build_parser() -> argparse.ArgumentParser:
 
 # ----- the compiled kernels --------------------------------------------------------------
 class _Progress:
-    """Compile progress on stderr: its lines, and on a terminal a line that ticks."""
+    """Compile progress on stderr: its lines, and on a terminal a line that ticks the seconds."""
 
     def __init__(self):
-        import threading
-        import time
-        self._tty, self._time = sys.stderr.isatty(), time
-        self._last, self._since = '', time.monotonic()
+        self._tty, self._since = sys.stderr.isatty(), time.monotonic()
         self._done = threading.Event()
         if self._tty:
             threading.Thread(target=self._tick, daemon=True).start()
 
     def __call__(self, line: str):
-        self._last, self._since = line, self._time.monotonic()
+        self._since = time.monotonic()
         print(('\r\033[K' if self._tty else '') + f'rrrp-dynamics: {line}', file=sys.stderr,
               flush=True)
 
     def _tick(self):
         while not self._done.wait(1.0):
-            print(f'\r\033[Krrrp-dynamics: … {self._time.monotonic() - self._since:.0f} s',
+            print(f'\r\033[Krrrp-dynamics: … {time.monotonic() - self._since:.0f} s',
                   end='', file=sys.stderr, flush=True)
 
     def close(self):
@@ -142,11 +141,16 @@ class _Progress:
             print('\r\033[K', end='', file=sys.stderr, flush=True)
 
 
-def prepare_kernels() -> dict:
-    """Load the core kernels; a compile (first start) says so, with its progress."""
+def prepare_kernels(load: bool = False) -> dict:
+    """
+    Compile the core kernels if they are missing, saying so, with the progress.
+
+    When they are compiled, each loads at its first use (a command loads only those it
+    uses), or now with ``load``.
+    """
     from . import dynamics  # noqa: F401  (defines every entry kernel)
     if kernel_cache.compile_needed() is None:
-        return kernel_cache.prepare()
+        return kernel_cache.prepare() if load else {}
     progress = _Progress()
     try:
         return kernel_cache.prepare(progress)
@@ -162,14 +166,16 @@ def run_compile(args) -> int:
                  else f'need a compile: {reason}')
         print(f'rrrp-dynamics: the core kernels {state}')
         return 0 if reason is None else 1
-    seconds = prepare_kernels()
+    began = time.perf_counter()
+    seconds = prepare_kernels(load=True)
     if reason is None:
         print(f'rrrp-dynamics: the core kernels are compiled already, in {directory} (loaded '
               f'in {sum(seconds.values()):.2f} s)')
     else:
         split = ', '.join(f'{name} {value:.1f} s' for name, value in seconds.items())
-        print(f'rrrp-dynamics: compiled the core kernels in {sum(seconds.values()):.1f} s '
-              f'({split}) into {directory}')
+        print(f'rrrp-dynamics: compiled the core kernels in {time.perf_counter() - began:.1f} s '
+              f'({split}; {kernel_cache.SEPARATE_KERNEL} beside the others with two CPUs) '
+              f'into {directory}')
     return 0
 
 

@@ -15,7 +15,9 @@ applies:
 2. ``NUMBA_CACHE_DIR=DIR`` (numba's own override): DIR/rrrp_dynamics/<key>;
 3. the package's ``_kernels/<key>`` beside these sources, when it holds a build for this
    CPU (filled by ``rrrp-dynamics compile`` at install time: ``make venv``, ``colcon
-   build``; read-only later is fine) or can be written;
+   build``; read-only later is fine); else that of another copy of the package on sys.path
+   that holds one (the same key is the same sources: a source tree beside its colcon
+   install); else the package's own again, when it can be written;
 4. the user's cache, ``$XDG_CACHE_HOME`` (default ~/.cache)/rrrp_dynamics/<key>.
 
 A compile writes ``manifest.json`` there: the key, the versions, the CPU it was built for
@@ -106,10 +108,28 @@ def _choose_directory() -> Path:
     if numba.config.CACHE_DIR:
         return Path(numba.config.CACHE_DIR).expanduser().resolve() / 'rrrp_dynamics' / cache_key()
     package = package_directory()
-    if _built_here(read_manifest(package)) or _writable(package):
+    if _built_here(read_manifest(package)):
+        return package
+    for other in _other_copies():     # e.g. a source tree beside its colcon install
+        if _built_here(read_manifest(other)):
+            return other
+    if _writable(package):
         return package
     base = Path(os.environ.get('XDG_CACHE_HOME') or Path.home() / '.cache')
     return base / 'rrrp_dynamics' / cache_key()
+
+
+def _other_copies() -> list[Path]:
+    """This key's directory in the other copies of the package on sys.path."""
+    copies = []
+    for entry in sys.path:
+        try:
+            directory = (Path(entry or '.') / 'rrrp_dynamics' / '_kernels').resolve()
+        except OSError:
+            continue
+        if directory.parent != PACKAGE_DIR and directory / cache_key() not in copies:
+            copies.append(directory / cache_key())
+    return copies
 
 
 def _writable(directory: Path) -> bool:
@@ -215,12 +235,13 @@ def prepare(report: Callable[[str], None] | None = None, jobs: int | None = None
                f'once: they are kept in {cache_directory()})')
     jobs = len(os.sched_getaffinity(0)) if jobs is None else jobs
     child = None
+    seconds, start = {}, time.perf_counter()
     if reason is not None and jobs > 1:
         child = _start_separate_compile()
-    seconds, start = {}, time.perf_counter()
     for number, kernel in enumerate(ENTRIES, 1):
-        began = time.perf_counter()
+        began, where = time.perf_counter(), ''
         if child is not None and kernel.__name__ == SEPARATE_KERNEL:
+            began, where = start, ' (in a child process, beside the others)'
             if child.wait() != 0 and report is not None:
                 report(f'the separate compile of {SEPARATE_KERNEL} failed (exit code '
                        f'{child.returncode}): compiling it here')
@@ -228,7 +249,7 @@ def prepare(report: Callable[[str], None] | None = None, jobs: int | None = None
         seconds[kernel.__name__] = time.perf_counter() - began
         if reason is not None and report is not None:
             report(f'kernel {number}/{len(ENTRIES)} {kernel.__name__}: '
-                   f'{seconds[kernel.__name__]:.1f} s')
+                   f'{seconds[kernel.__name__]:.1f} s{where}')
     if reason is not None:
         if write_manifest(seconds, compiled=True) is None and report is not None:
             report(f'could not write {cache_directory() / MANIFEST}: the next start '

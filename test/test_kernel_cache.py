@@ -139,6 +139,22 @@ def test_a_read_only_install_loads_its_prebuilt_kernels_and_writes_nothing():
         shutil.rmtree(tmp, ignore_errors=True)
 
 
+def test_a_second_copy_of_the_same_sources_loads_the_build_of_the_first(tmp_path):
+    """A source tree first on sys.path, its colcon install after it: the install's build."""
+    _prebuilt()
+    source, install = tmp_path / 'src', tmp_path / 'site'
+    _copy_package(source, with_kernels=False)
+    _copy_package(install, with_kernels=True)
+    env = _clean_env(HOME=str(tmp_path), PYTHONDONTWRITEBYTECODE='1',
+                     PYTHONPATH=os.pathsep.join([str(source), str(install)]))
+    result = json.loads(_run(FORCES_SCRIPT, env, cwd=tmp_path).stdout)
+    assert result['needed'] is None
+    assert Path(result['directory']) == (install / 'rrrp_dynamics' / '_kernels'
+                                         / kernel_cache.cache_key())
+    assert not (source / 'rrrp_dynamics' / '_kernels').exists()
+    np.testing.assert_allclose(result['batch'], _cached_forces()[1], rtol=0, atol=1e-12)
+
+
 def _cached_forces():
     """Return the forces of FORCES_SCRIPT from this process (its kernels from the cache)."""
     namespace = {}
