@@ -120,7 +120,7 @@ def _choose_directory() -> Path:
 
 
 def _other_copies() -> list[Path]:
-    """This key's directory in the other copies of the package on sys.path."""
+    """Return this key's directory in the other copies of the package on sys.path."""
     copies = []
     for entry in sys.path:
         try:
