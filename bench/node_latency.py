@@ -828,6 +828,9 @@ def run_case(args, workdir: Path, case: Case) -> dict:
     try:
         node = Child(node_command(args, joint_wrenches, profile_path), env,
                      workdir / f'{tag}.node.log', stdout=False)
+        # Its own ready line first (a first start compiles the kernels), then discovery.
+        from rrrp_dynamics.live_replay import wait_for_ready_line
+        wait_for_ready_line(workdir / f'{tag}.node.log', node.proc)
         receiver = Child(me + ['--role', 'receiver', '--out', str(workdir / f'{tag}.recv.npz'),
                                *common], env, workdir / f'{tag}.receiver.log')
         if joint_wrenches:

@@ -26,6 +26,11 @@ from rrrp_dynamics import dynamics, kernel_cache
 from test_compiled_core import _make_read_only, _read_only_command
 
 PACKAGE = Path(kernel_cache.__file__).resolve().parent
+#: The two tests that compile every kernel (about 35 s each) skip where the same CI run has
+#: run them already: .ci/ros-test sets this after make test.
+cold_compile = pytest.mark.skipif(
+    os.environ.get('RRRP_SKIP_COLD_COMPILE_TESTS') == '1',
+    reason='RRRP_SKIP_COLD_COMPILE_TESTS=1: the cold compiles ran in make test of this CI run')
 DOMAIN_ID = module_domain(55)
 #: Forces of the paper trajectory (condition 3 at 1 kHz, 2 s) and two random motions, by
 #: solve() along the stream and by solve_batch: printed as JSON by a fresh process.
@@ -167,6 +172,7 @@ def _cached_forces():
     return stream, batch
 
 
+@cold_compile
 def test_a_read_only_install_without_kernels_compiles_into_the_user_cache_as_the_jit():
     """
     Without prebuilt kernels a read-only install compiles into $HOME/.cache.
@@ -229,6 +235,7 @@ def test_numba_internals_that_differ_fall_back_to_numbas_cache_with_one_warning(
     assert count == '1' and "numba's own cache" in message
 
 
+@cold_compile
 def test_the_node_says_it_compiles_on_an_empty_cache_then_gets_ready(tmp_path):
     env = dict(rh.subprocess_env(DOMAIN_ID), RRRP_KERNEL_CACHE=str(tmp_path / 'cache'))
     for start in ('cold', 'warm'):
