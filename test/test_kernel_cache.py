@@ -10,6 +10,7 @@ says that it compiles before it goes quiet and then gets ready.
 """
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 from pathlib import Path
@@ -118,19 +119,30 @@ def _prebuilt():
     assert kernel_cache.compile_needed() is None
 
 
-def test_a_read_only_install_loads_its_prebuilt_kernels_and_writes_nothing():
-    _prebuilt()
-    tmp = Path(tempfile.mkdtemp(prefix='rrrp_prebuilt_'))
+@contextlib.contextmanager
+def _read_only_install(with_kernels: bool):
+    """Yield (install, HOME, env, command of FORCES_SCRIPT) of a read-only copy of the package."""
+    tmp = Path(tempfile.mkdtemp(prefix='rrrp_read_only_'))
     try:
         tmp.chmod(0o755)
         install = tmp / 'site'
-        _copy_package(install, with_kernels=True)
+        _copy_package(install, with_kernels=with_kernels)
         _make_read_only(install)
         home = tmp / 'home'
         home.mkdir()
         home.chmod(0o777)
         env = _clean_env(HOME=str(home), PYTHONPATH=str(install), PYTHONDONTWRITEBYTECODE='1')
         command = _read_only_command(install, [sys.executable, '-c', FORCES_SCRIPT])
+        yield install, home, env, command
+    finally:
+        for root, _, _ in os.walk(tmp):
+            os.chmod(root, 0o755)
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def test_a_read_only_install_loads_its_prebuilt_kernels_and_writes_nothing():
+    _prebuilt()
+    with _read_only_install(with_kernels=True) as (install, home, env, command):
         result = json.loads(_run('', env, cwd=home, command=command).stdout)
         assert result['needed'] is None
         assert Path(result['directory']) == (install / 'rrrp_dynamics' / '_kernels'
@@ -138,10 +150,6 @@ def test_a_read_only_install_loads_its_prebuilt_kernels_and_writes_nothing():
         assert not [p for p in home.rglob('*') if p.is_file()], 'wrote into HOME'
         np.testing.assert_allclose(result['stream'][0], _cached_forces()[0][0], rtol=0,
                                    atol=1e-12)
-    finally:
-        for root, _, _ in os.walk(tmp):
-            os.chmod(root, 0o755)
-        shutil.rmtree(tmp, ignore_errors=True)
 
 
 def test_a_second_copy_of_the_same_sources_loads_the_build_of_the_first(tmp_path):
@@ -180,17 +188,7 @@ def test_a_read_only_install_without_kernels_compiles_into_the_user_cache_as_the
     The fresh compile there is the JIT path; its forces equal those of the kernels this
     process loaded from its cache to 1e-12 N, along a stream and in a batch.
     """
-    tmp = Path(tempfile.mkdtemp(prefix='rrrp_read_only_'))
-    try:
-        tmp.chmod(0o755)
-        install = tmp / 'site'
-        _copy_package(install, with_kernels=False)
-        _make_read_only(install)
-        home = tmp / 'home'
-        home.mkdir()
-        home.chmod(0o777)
-        env = _clean_env(HOME=str(home), PYTHONPATH=str(install), PYTHONDONTWRITEBYTECODE='1')
-        command = _read_only_command(install, [sys.executable, '-c', FORCES_SCRIPT])
+    with _read_only_install(with_kernels=False) as (install, home, env, command):
         runs = [json.loads(_run('', env, cwd=home, command=command).stdout)
                 for _ in range(2)]
         user_cache = home / '.cache' / 'rrrp_dynamics' / kernel_cache.cache_key()
@@ -204,10 +202,6 @@ def test_a_read_only_install_without_kernels_compiles_into_the_user_cache_as_the
         np.testing.assert_allclose(np.array(runs[0]['stream']), stream, rtol=0, atol=1e-12)
         np.testing.assert_allclose(np.array(runs[0]['batch']), batch, rtol=0, atol=1e-12)
         np.testing.assert_allclose(np.array(runs[1]['stream']), stream, rtol=0, atol=1e-12)
-    finally:
-        for root, _, _ in os.walk(tmp):
-            os.chmod(root, 0o755)
-        shutil.rmtree(tmp, ignore_errors=True)
 
 
 FALLBACK_SCRIPT = """
