@@ -4,7 +4,8 @@ Online inverse dynamics of the 6-RR-RP-RR parallel manipulator.
 The package's public core API; imports ``dynamics``, ``errors`` and ``model`` only (importing
 the package loads no ROS, bag or command-line module).
 
-The core (everything but ``node``, ``cli`` and the tools) needs numpy, scipy and pyyaml only::
+The core (everything but ``node``, ``cli`` and the tools) needs numpy, scipy, pyyaml and
+numba only (its compiled kernels: ``rrrp-dynamics compile``, or the first use, compiles them)::
 
     from rrrp_dynamics import InverseDynamics
     dynamics = InverseDynamics()                     # the paper's model, exact formulation

@@ -290,7 +290,7 @@ def add_model_options(parser: argparse.ArgumentParser):
     parser.add_argument('--model', type=Path, help='model YAML file (default: the paper model)')
     parser.add_argument('--solver', choices=SOLVERS, default='gmres',
                         help='linear solver: gmres (default, preconditioned), direct (sparse '
-                             'LU), block (block elimination, vectorised over setpoints)')
+                             'LU), block (the block elimination of each matrix, exact)')
     parser.add_argument('--formulation', choices=FORMULATIONS, default='exact',
                         help='exact: 156 unknowns, exact rigid-body physics (default); '
                              "paper: the paper's 150 unknowns")

@@ -44,7 +44,8 @@ class KinematicsError(SetpointError):
     """
     The pose is outside what the legs can do; ``leg`` is 1-based (None: not leg-specific).
 
-    Reasons: ``ik_not_converged``, ``stroke_limit``, ``leg_singularity``.
+    Reasons: ``ik_not_converged``, ``stroke_limit``, ``leg_singularity``,
+    ``platform_singularity``.
     """
 
     def __init__(self, message: str, reason: str, leg: int | None = None):
