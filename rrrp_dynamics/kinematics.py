@@ -57,6 +57,9 @@ INFO_SIZE = 9
 # Not numba's own cache: it keys a function by its own file alone, so it would keep code
 # inlined from a file edited since; the entry kernels are cached whole (kernel_cache).
 _COMPILE = {'error_model': 'numpy', 'fastmath': False}
+#: The functions only kernels call: without the Python and C wrappers numba would compile
+#: for each (less to compile; Python cannot call them).
+_INNER = {**_COMPILE, 'no_cpython_wrapper': True, 'no_cfunc_wrapper': True}
 
 
 def entry(signature, **options):
@@ -64,7 +67,7 @@ def entry(signature, **options):
     return kernel_cache.entry(signature, **{**_COMPILE, **options})
 
 
-@njit(**_COMPILE)
+@njit(**_INNER)
 def copy_into(dst, src):
     """dst[...] = src for C-contiguous arrays of one size, element by element."""
     # numba compiles every array-to-array slice assignment with a shape-mismatch error
@@ -75,7 +78,7 @@ def copy_into(dst, src):
 
 
 # ----- one leg -------------------------------------------------------------------------
-@njit(**_COMPILE)
+@njit(**_INNER)
 def leg_frames(q, base_frame, base_point, base_offset, platform_offset, rot, org):
     """Frames F_1..F_6 of one leg (Eq. 1 with the D–H table of spec §3): rot, org."""
     # Element by element: a slice copy within rot would go through a temporary array.
@@ -104,7 +107,7 @@ def leg_frames(q, base_frame, base_point, base_offset, platform_offset, rot, org
         org[5, c] = org[4, c] - platform_offset * rot[4, c, 0]      # a_6 = −U_p along X_5
 
 
-@njit(**_COMPILE)
+@njit(**_INNER)
 def leg_jacobian(rot, org, jac):
     """
     Geometric Jacobian of one leg at O_6 in B (Eq. 3).
@@ -125,7 +128,7 @@ def leg_jacobian(rot, org, jac):
             jac[3, k], jac[4, k], jac[5, k] = z0, z1, z2
 
 
-@njit(**_COMPILE)
+@njit(**_INNER)
 def invert(matrix, inverse, work):
     """
     Invert a small matrix by Gauss–Jordan elimination with partial pivoting.
@@ -162,7 +165,7 @@ def invert(matrix, inverse, work):
     return True
 
 
-@njit(**_COMPILE)
+@njit(**_INNER)
 def pose_error(rot6, org6, target_r, target_o, err):
     """
     Pose residual of frame 6 against P_j.
@@ -184,7 +187,7 @@ def pose_error(rot6, org6, target_r, target_o, err):
     return worst if math.isfinite(err.sum()) else math.inf
 
 
-@njit(**_COMPILE)
+@njit(**_INNER)
 def leg_inverse(q, target_r, target_o, base_frame, base_point, base_offset, platform_offset,
                 rot, org, jac, jac_inv, have_inverse, work, err, step):
     """
@@ -231,7 +234,7 @@ def leg_inverse(q, target_r, target_o, base_frame, base_point, base_offset, plat
     return IK_NOT_CONVERGED, IK_MAX_ITERATIONS, math.inf
 
 
-@njit(**_COMPILE)
+@njit(**_INNER)
 def within_extrapolation_limit(q, q_last):
     """Whether every joint of q is within IK_EXTRAPOLATION_LIMIT of q_last."""
     for j in range(q.shape[0]):
@@ -242,7 +245,7 @@ def within_extrapolation_limit(q, q_last):
     return True
 
 
-@njit(**_COMPILE)
+@njit(**_INNER)
 def frobenius_condition(matrix, inverse, scale, inverse_scale):
     """‖D J‖_F·‖(D J)⁻¹‖_F of the scaled matrix (invariant to rotations of B)."""
     a = b = 0.0
@@ -253,7 +256,7 @@ def frobenius_condition(matrix, inverse, scale, inverse_scale):
     return math.sqrt(a * b)
 
 
-@njit(**_COMPILE)
+@njit(**_INNER)
 def motion_cross(twist, other, out):
     """(v, ω) ×̂ (u, w) = (ω × u + v × w, ω × w), added to out."""
     v0, v1, v2, w0, w1, w2 = twist[0], twist[1], twist[2], twist[3], twist[4], twist[5]
@@ -266,7 +269,7 @@ def motion_cross(twist, other, out):
     out[5] += w0 * x1 - w1 * x0
 
 
-@njit(**_COMPILE)
+@njit(**_INNER)
 def leg_rates(jac, jac_inv, lever, twist, accel, com_local, rot, org, qd, qdd, body_twist,
               body_twist_rate, com, com_acceleration, scratch):
     """
@@ -348,7 +351,7 @@ MOTION_SIZE = MOTION_OFFSETS[-1]
 _AT = MOTION_OFFSETS
 
 
-@njit(**_COMPILE)
+@njit(**_INNER)
 def motion_views(out):
     """Return the arrays of MOTION_LAYOUT as views of the flat buffer out."""
     return (out[_AT[0]:_AT[1]].reshape((6, 6)), out[_AT[1]:_AT[2]].reshape((6, 6)),
@@ -358,7 +361,7 @@ def motion_views(out):
             out[_AT[8]:_AT[9]].reshape((6, 5, 3)), out[_AT[9]:_AT[10]])
 
 
-@njit(**_COMPILE)
+@njit(**_INNER)
 def setpoint_kinematics(position, rotation, twist, accel, q, jac_inv, have_inverse,
                         base_frames, base_points, platform_frames, platform_points, q_home,
                         com_local, jacobian_scale, inverse_scale, twist_scale, lengths,

@@ -71,11 +71,12 @@ GMRES_MAX_ITERATIONS = 60
 HISTORY, PRECONDITIONED, FEWEST, EXCESS, FACTORISATIONS, HAVE_INVERSE, Q_HISTORY = range(7)
 COUNTERS = 8
 
-_COMPILE = {'error_model': 'numpy', 'fastmath': False}      # as kinematics' (no cache)
+_INNER = {'error_model': 'numpy', 'fastmath': False, 'no_cpython_wrapper': True,
+          'no_cfunc_wrapper': True}                         # as kinematics' (no cache)
 
 
 # ----- assembly ------------------------------------------------------------------------
-@njit(**_COMPILE)
+@njit(**_INNER)
 def rotation_from_inputs(inputs, orientation_kind, rotation, info):
     """Validate the inputs (finite; a unit quaternion or a proper rotation) and fill R."""
     for field in range(len(FINITE_FIELDS)):
@@ -111,7 +112,7 @@ def rotation_from_inputs(inputs, orientation_kind, rotation, info):
     return OK
 
 
-@njit(**_COMPILE)
+@njit(**_INNER)
 def euler_term(rot, principal, omega, omega_dot, out):
     """Set out = I ω̇ + ω × I ω in B, I = R diag(principal) Rᵀ (= d/dt(I ω), Eq. 14)."""
     # Body-frame ω and ω̇ (Rᵀω), and I ω there.
@@ -129,7 +130,7 @@ def euler_term(rot, principal, omega, omega_dot, out):
         out[a] = rot[a, 0] * local0 + rot[a, 1] * local1 + rot[a, 2] * local2
 
 
-@njit(**_COMPILE)
+@njit(**_INNER)
 def cross_add(a, b, scale, out):
     """Add scale·(a × b) to out."""
     out[0] += scale * (a[1] * b[2] - a[2] * b[1])
@@ -137,7 +138,7 @@ def cross_add(a, b, scale, out):
     out[2] += scale * (a[0] * b[1] - a[1] * b[0])
 
 
-@njit(**_COMPILE)
+@njit(**_INNER)
 def right_hand_side(position, rotation, twist, accel, wrench, gravity, mass, inertia,
                     platform, rot, org, body_twist, body_twist_rate, com, com_acceleration,
                     exact, b):
@@ -192,7 +193,7 @@ def right_hand_side(position, rotation, twist, accel, wrench, gravity, mass, ine
         b[147 + a] = mp_euler[a]
 
 
-@njit(**_COMPILE)
+@njit(**_INNER)
 def assemble(rot, org, src, sign, data):
     """
     Fill the values of A (Eq. 22) in the CSC order of the pattern.
@@ -213,7 +214,7 @@ def assemble(rot, org, src, sign, data):
         data[e] = sign[e] * values[src[e]]
 
 
-@njit(**_COMPILE)
+@njit(**_INNER)
 def multiply(indptr, indices, data, x, out):
     """Set out = A·x for A in CSC form."""
     out[:] = 0.0
@@ -223,7 +224,7 @@ def multiply(indptr, indices, data, x, out):
             out[indices[e]] += data[e] * value
 
 
-@njit(**_COMPILE)
+@njit(**_INNER)
 def relative_residual(indptr, indices, data, x, rhs, b_norm):
     """‖A·x − b‖ / ‖b‖."""
     product = np.empty(len(rhs))
@@ -235,7 +236,7 @@ def relative_residual(indptr, indices, data, x, rhs, b_norm):
 
 
 # ----- block elimination (the exact solver, and GMRES's preconditioner) ------------------
-@njit(**_COMPILE)
+@njit(**_INNER)
 def lu_factor(a, pivots):
     """LU with partial pivoting in place (LAPACK getrf's layout); False if singular."""
     n = a.shape[0]
@@ -260,7 +261,7 @@ def lu_factor(a, pivots):
     return True
 
 
-@njit(**_COMPILE)
+@njit(**_INNER)
 def lu_solve(lu, pivots, v):
     """Set v = A⁻¹·v with the factors of lu_factor."""
     n = lu.shape[0]
@@ -280,7 +281,7 @@ def lu_solve(lu, pivots, v):
         v[i] = total / lu[i, i]
 
 
-@njit(**_COMPILE)
+@njit(**_INNER)
 def joint_geometry(rot, org, joint_origins, joint_axes):
     """r_k and R_k of the five joints that carry unknowns, for the block elimination."""
     for j in range(N_LEGS):             # (element by element: 30 slice copies cost ~1 µs)
@@ -292,7 +293,7 @@ def joint_geometry(rot, org, joint_origins, joint_axes):
                     joint_axes[j, k, c, axis] = rot[j, frame, c, axis]
 
 
-@njit(**_COMPILE)
+@njit(**_INNER)
 def platform_rows(r6, axes6, z, out):
     """
     Add one leg's terms of the platform's six rows.
@@ -308,13 +309,13 @@ def platform_rows(r6, axes6, z, out):
     out[5] += r6[0] * z[1] - r6[1] * z[0]
 
 
-@njit(**_COMPILE)
+@njit(**_INNER)
 def project(axes, v, axis):
     """Return the component of v along column axis (0: X, 1: Y, 2: Z) of a joint frame."""
     return axes[0, axis] * v[0] + axes[1, axis] * v[1] + axes[2, axis] * v[2]
 
 
-@njit(**_COMPILE)
+@njit(**_INNER)
 def block_factor(joint_origins, joint_axes, leg_lu, leg_pivots, leg_n, platform_lu,
                  platform_pivots):
     """
@@ -382,7 +383,7 @@ def block_factor(joint_origins, joint_axes, leg_lu, leg_pivots, leg_n, platform_
     return OK
 
 
-@njit(**_COMPILE)
+@njit(**_INNER)
 def block_apply(joint_origins, joint_axes, leg_lu, leg_pivots, leg_n, platform_lu,
                 platform_pivots, exact, rhs, x):
     """Set x = A⁻¹·rhs for the A that block_factor factorised (see there)."""
@@ -454,7 +455,7 @@ _F1, _F2, _F3, _F4 = 'float64[::1]', 'float64[:, ::1]', 'float64[:, :, ::1]', \
 _PRECONDITIONER = f'{_F3}, {_F4}, {_F3}, {_I2}, {_F2}, {_F2}, {_I1}'
 
 
-@njit(**_COMPILE)
+@njit(**_INNER)
 def gmres(indptr, indices, data, rhs, x0, joint_origins, joint_axes, leg_lu, leg_pivots,
           leg_n, platform_lu, platform_pivots, exact, rtol, max_iterations, x):
     """
@@ -544,7 +545,7 @@ def gmres(indptr, indices, data, rhs, x0, joint_origins, joint_axes, leg_lu, leg
 
 
 # ----- one setpoint ----------------------------------------------------------------------
-@njit(**_COMPILE)
+@njit(**_INNER)
 def warm_start(history, count, x0):
     """
     Extrapolate the last solutions into x0 for GMRES.
@@ -563,7 +564,7 @@ def warm_start(history, count, x0):
             x0[i] = 0.0
 
 
-@njit(**_COMPILE)
+@njit(**_INNER)
 def remember(history, count, values):
     """
     Append values to the last solutions in history.
@@ -581,7 +582,7 @@ def remember(history, count, values):
     return count + 1
 
 
-@njit(**_COMPILE)
+@njit(**_INNER)
 def finish(x, b_norm, residual, iterations, rot, rtol, max_force, counters, history, forces,
            stats, info):
     """
@@ -609,7 +610,7 @@ def finish(x, b_norm, residual, iterations, rot, rtol, max_force, counters, hist
     return OK
 
 
-@njit(**_COMPILE)
+@njit(**_INNER)
 def solve_gmres(indptr, indices, data, rhs, b_norm, exact, rtol, counters, history,
                 joint_origins, joint_axes, leg_lu, leg_pivots, leg_n, platform_lu,
                 platform_pivots, rot, org, x):
@@ -657,7 +658,7 @@ def solve_gmres(indptr, indices, data, rhs, b_norm, exact, rtol, counters, histo
     return OK, iterations, residual
 
 
-@njit(**_COMPILE)
+@njit(**_INNER)
 def refresh_preconditioner(rot, org, counters, joint_origins, joint_axes, leg_lu,
                            leg_pivots, leg_n, platform_lu, platform_pivots):
     """M = A⁻¹ of this A by block elimination; resets the ageing counters."""
@@ -671,7 +672,7 @@ def refresh_preconditioner(rot, org, counters, joint_origins, joint_axes, leg_lu
     return status
 
 
-@njit(**_COMPILE)
+@njit(**_INNER)
 def setpoint(inputs, orientation_kind, base_frames, base_points, platform_frames,
              platform_points, q_home, com_local, jacobian_scale, inverse_scale, twist_scale,
              lengths, mass, inertia, platform, src, sign, indices, indptr, settings, solver,
