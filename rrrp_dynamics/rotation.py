@@ -94,7 +94,7 @@ def quaternion_to_matrix(quaternion, tolerance=QUATERNION_NORM_TOLERANCE):
     return rows
 
 
-@njit(error_model='numpy', no_cpython_wrapper=True, no_cfunc_wrapper=True)   # kernels only (_INNER)
+@njit(error_model='numpy', no_cpython_wrapper=True, no_cfunc_wrapper=True)  # kernels only
 def unit_quaternion_to_matrix(x, y, z, w, rotation):
     """Fill the 3×3 ``rotation`` with the matrix of the unit quaternion (x, y, z, w)."""
     rotation[0, 0] = 1 - 2 * (y * y + z * z)
