@@ -4,6 +4,7 @@ Inverse dynamics against independent truths.
 The spec's home value, the virtual-power reference (test/reference_dynamics.py), power
 balance, the closed-form Stewart platform, the other solver and the other formulation.
 """
+from numba import njit
 import numpy as np
 import pytest
 import reference_dynamics as ref
@@ -408,9 +409,18 @@ def _linear_system(state, wrench=ZERO):
     return (dyn,) + dyn.linear_system()
 
 
+@njit
+def _call_gmres(indptr, indices, data, rhs, x0, joint_origins, joint_axes, leg_lu, leg_pivots,
+                leg_n, platform_lu, platform_pivots, exact, rtol, max_iterations, x):
+    """The core's GMRES, called from a kernel: it has no Python wrapper of its own."""
+    return newton_euler.gmres(indptr, indices, data, rhs, x0, joint_origins, joint_axes, leg_lu,
+                              leg_pivots, leg_n, platform_lu, platform_pivots, exact, rtol,
+                              max_iterations, x)
+
+
 def _gmres(matrix, rhs, x0, preconditioner_of, max_iterations):
     x = np.empty_like(rhs)
-    iterations, converged = newton_euler.gmres(
+    iterations, converged = _call_gmres(
         matrix.indptr.astype(np.int64), matrix.indices.astype(np.int64), matrix.data, rhs, x0,
         *preconditioner_of._preconditioner,
         True, 1e-13, max_iterations, x)
