@@ -412,7 +412,7 @@ def _linear_system(state, wrench=ZERO):
 @njit
 def _call_gmres(indptr, indices, data, rhs, x0, joint_origins, joint_axes, leg_lu, leg_pivots,
                 leg_n, platform_lu, platform_pivots, exact, rtol, max_iterations, x):
-    """The core's GMRES, called from a kernel: it has no Python wrapper of its own."""
+    """Call the core's GMRES from a kernel: it has no Python wrapper of its own."""
     return newton_euler.gmres(indptr, indices, data, rhs, x0, joint_origins, joint_axes, leg_lu,
                               leg_pivots, leg_n, platform_lu, platform_pivots, exact, rtol,
                               max_iterations, x)
