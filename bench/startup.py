@@ -25,6 +25,8 @@ import sys
 import tempfile
 import time
 
+from rrrp_dynamics.live_replay import NodeStartError, wait_for_ready_line
+
 BIN = Path(sys.executable).parent
 SCRIPT = ('import numpy as np; from rrrp_dynamics import InverseDynamics; '
           'print(InverseDynamics().solve([0, 0, 0.295], [0, 0, 0, 1], np.zeros(6), '
@@ -35,17 +37,16 @@ def node_to_ready(env):
     """Return (seconds to the node's 'ready' line, peak RSS in MB)."""
     start = time.perf_counter()
     process = subprocess.Popen([str(BIN / 'inverse_dynamics_node')], env=env,
-                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    ready = None
-    for line in process.stdout:
-        if ']: ready:' in line:
-            ready = time.perf_counter() - start
-            break
-    process.send_signal(signal.SIGINT)
-    process.stdout.read()
-    _, _, usage = os.wait4(process.pid, 0)
-    if ready is None:
-        raise SystemExit('the node never logged ready')
+                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    try:
+        wait_for_ready_line(process.stdout, process)
+    except NodeStartError as err:
+        raise SystemExit(f'startup: {err}') from None
+    finally:
+        ready = time.perf_counter() - start
+        process.send_signal(signal.SIGINT)
+        process.stdout.read()
+        _, _, usage = os.wait4(process.pid, 0)
     return ready, usage.ru_maxrss / 1024
 
 

@@ -5,7 +5,7 @@ The main job: the paper's condition-3 trajectory through the live node.
 
 Starts ``inverse_dynamics_node`` (default model, ``sync_policy:=exact``) as a subprocess,
 waits for the ready line in its log (a first start after an install compiles the core
-kernels for about a minute: its log lines are echoed meanwhile, ``demo: node: …``), writes
+kernels, 20–35 s here: its log lines are echoed meanwhile, ``demo: node: …``), writes
 the condition-3 setpoints into DIR/input_bag (the four topics, or with ``--format
 setpoint`` the one-message ``setpoint`` form), replays them live in lockstep and records the
 node's outputs into DIR/output_bag, then writes DIR/forces.csv (t,f1..f6) and DIR/forces.png,

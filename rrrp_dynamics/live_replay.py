@@ -8,7 +8,7 @@ and ``replay`` (``ReplaySummary``).
 Also the wait for a started node's own readiness (``wait_for_ready_line``): the demo and the
 tests that start the node as a process follow its log until it says ``ready`` before they
 wait for DDS discovery, since a first start after an install compiles the core kernels
-for about a minute.
+for 20–35 s here.
 """
 from __future__ import annotations
 
@@ -50,7 +50,7 @@ MAX_DOMAIN_ID = 232
 #: ``[INFO] [stamp] [inverse_dynamics_node]: ready: model …``); no other line says ready.
 READY_MARK = ']: ready:'
 #: How long (s) a started node may take to log its ready line: a first start after an
-#: install compiles the core kernels (about a minute here; a slow machine takes longer).
+#: install compiles the core kernels (20–35 s here; a slow machine takes longer).
 READY_TIMEOUT = 600.0
 #: Lines of a node's log quoted in an error about it.
 TAIL_LINES = 20
