@@ -80,7 +80,7 @@ setup(
     entry_points={
         'console_scripts': [
             'rrrp-dynamics = rrrp_dynamics.cli:main',
-            'inverse_dynamics_node = rrrp_dynamics.node:main',
+            'inverse_dynamics_node = rrrp_dynamics.node_main:main',
         ],
     },
 )

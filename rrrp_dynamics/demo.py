@@ -59,7 +59,7 @@ def node_command() -> list[str]:
     script = Path(sys.executable).parent / 'inverse_dynamics_node'
     if script.is_file():
         return [str(script)]
-    return [sys.executable, '-c', 'import sys; from rrrp_dynamics.node import main; '
+    return [sys.executable, '-c', 'import sys; from rrrp_dynamics.node_main import main; '
                                   'sys.exit(main())']
 
 

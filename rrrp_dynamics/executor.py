@@ -19,18 +19,40 @@ Below rclpy's public API, in this module only: the rcl wait set
 ``rclpy.wait_for_message`` and ``Waitable.add_to_wait_set`` use it) and the executor's
 protected members a custom executor shares with rclpy's (``_make_handler``, ``_take_*``,
 ``_tasks``, ``_guard``, ``_sigint_gc``, ``_work_tracker``, ``_is_shutdown``).  Checked
-against rclpy 7.1.6 (Jazzy) by test/test_executor.py.
+against rclpy 7.1 (Jazzy) by test/test_executor.py.  ``make_executor`` checks all of it at
+start-up (rclpy's major version, every member, a trial wait set) and falls back to rclpy's
+public SingleThreadedExecutor with one warning naming what is missing, as it does with
+``RRRP_EXECUTOR=rclpy`` in the environment: a newer rclpy may cost speed, never the node.
 """
 from __future__ import annotations
 
 from collections import deque
+from importlib import metadata
 import inspect
+import os
 import time
 
 from rclpy.exceptions import InvalidHandle
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor, TimeoutObject
-from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
-from rclpy.utilities import timeout_sec_to_nsec
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+
+# Below the public API: each may be missing in another rclpy (make_executor then falls back).
+try:
+    from rclpy.executors import TimeoutObject
+except ImportError:
+    TimeoutObject = None
+try:
+    from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+except ImportError:
+    _rclpy = None
+try:
+    from rclpy.utilities import timeout_sec_to_nsec
+except ImportError:
+    timeout_sec_to_nsec = None
+
+#: The environment variable that forces rclpy's own executor: RRRP_EXECUTOR=rclpy.
+EXECUTOR_VARIABLE = 'RRRP_EXECUTOR'
+#: The rclpy major version the fast path was written against (Jazzy: rclpy 7.x).
+RCLPY_MAJOR = 7
 
 # The kinds of ready work (the order they run in is _Entities.lookup's).
 _WAITABLE, _TIMER, _PLAIN_SUBSCRIPTION, _SUBSCRIPTION, _GUARD, _CLIENT, _SERVICE = range(7)
@@ -236,3 +258,92 @@ def _timer_ready(timer) -> bool:
             return timer.handle.is_timer_ready()
     except InvalidHandle:       # destroyed since the wait
         return False
+
+
+# ----- the start-up check and the fallback ---------------------------------------------------
+#: Methods of rclpy's SingleThreadedExecutor this module overrides or calls.
+_EXECUTOR_METHODS = ('_spin_once_impl', '_make_handler', '_take_waitable', '_take_timer',
+                     '_take_subscription', '_take_guard_condition', '_take_client',
+                     '_take_service', 'wake', 'add_node', 'remove_node', 'get_nodes')
+#: Attributes an rclpy executor has once made, that this module reads or writes.
+_EXECUTOR_ATTRIBUTES = ('_tasks', '_tasks_lock', '_guard', '_sigint_gc', '_work_tracker',
+                        '_is_shutdown', '_context', '_cb_iter')
+#: Methods of the rcl wait set this module calls (beside add_<kind> of _WAIT_SET_SIZES).
+_WAIT_SET_METHODS = ('clear_entities', 'wait', 'get_ready_entities')
+
+
+def rclpy_version() -> str | None:
+    """Return the installed rclpy's version (None: its package metadata is missing)."""
+    try:
+        return metadata.version('rclpy')
+    except metadata.PackageNotFoundError:
+        return None
+
+
+def fast_path_problems() -> list[str]:
+    """Say what of rclpy's internals SetpointExecutor needs is missing here ([]: none)."""
+    problems = []
+    version = rclpy_version()
+    major = version.split('.')[0] if version else None
+    if major != str(RCLPY_MAJOR):
+        problems.append(f'rclpy {version or "of unknown version"}, not {RCLPY_MAJOR}.x '
+                        '(Jazzy)')
+    for name, value in (('rclpy.executors.TimeoutObject', TimeoutObject),
+                        ('rclpy.utilities.timeout_sec_to_nsec', timeout_sec_to_nsec),
+                        ('rclpy.impl.implementation_singleton.rclpy_implementation', _rclpy)):
+        if value is None:
+            problems.append(f'no {name}')
+    problems += [f'no SingleThreadedExecutor.{name}' for name in _EXECUTOR_METHODS
+                 if not callable(getattr(SingleThreadedExecutor, name, None))]
+    wait_set = getattr(_rclpy, 'WaitSet', None)
+    if _rclpy is not None and wait_set is None:
+        problems.append('no rclpy_implementation.WaitSet')
+    elif wait_set is not None:
+        methods = _WAIT_SET_METHODS + tuple(f'add_{kind}' for kind in _WAIT_SET_SIZES
+                                            if kind != 'event')
+        problems += [f'no WaitSet.{name}' for name in methods if not hasattr(wait_set, name)]
+    return problems
+
+
+def _made_problems(executor) -> list[str]:
+    """Check what only an executor once made has: its attributes, a wait set of its context."""
+    problems = [f'no executor attribute {name}' for name in _EXECUTOR_ATTRIBUTES
+                if not hasattr(executor, name)]
+    if not problems:
+        try:
+            with executor._context.handle:
+                _rclpy.WaitSet(*([0] * len(_WAIT_SET_SIZES)), executor._context.handle)
+        except Exception as err:   # noqa: BLE001 — any failure means: not this rclpy's
+            problems.append(f'WaitSet{(0,) * len(_WAIT_SET_SIZES)} failed: '
+                            f'{type(err).__name__}: {err}')
+    return problems
+
+
+def make_executor(*, context=None, warn=None):
+    """
+    Make the node's executor: SetpointExecutor, or rclpy's SingleThreadedExecutor.
+
+    rclpy's (public) executor when ``RRRP_EXECUTOR=rclpy`` is set or when anything the fast
+    path relies on is missing (``fast_path_problems``), saying so and why in one ``warn``
+    (default: a warning on rclpy's logger ``rrrp_dynamics.executor``).
+    """
+    choice = os.environ.get(EXECUTOR_VARIABLE, '')
+    if choice == 'rclpy':
+        problems = [f'{EXECUTOR_VARIABLE}=rclpy']
+    else:
+        problems = fast_path_problems()
+        if choice not in ('', 'setpoint'):
+            problems.insert(0, f"{EXECUTOR_VARIABLE}={choice!r} is neither 'setpoint' nor "
+                               "'rclpy'")
+    if not problems:
+        executor = SetpointExecutor(context=context)
+        problems = _made_problems(executor)
+        if not problems:
+            return executor
+        executor.shutdown()
+    if warn is None:
+        from rclpy.logging import get_logger
+        warn = get_logger('rrrp_dynamics.executor').warning
+    warn("using rclpy's SingleThreadedExecutor, not the node's own (slower): "
+         + '; '.join(problems))
+    return SingleThreadedExecutor(context=context)

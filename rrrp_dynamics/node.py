@@ -46,42 +46,34 @@ the bag tools.
 """
 from __future__ import annotations
 
-import contextlib
-import math
-import re
-import signal
-import sys
-import threading
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import AccelStamped, PoseStamped, TwistStamped, WrenchStamped
 import numpy as np
-from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
-                                ParameterType, SetParametersResult)
-import rclpy
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.utilities import remove_ros_args
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory, MultiDOFJointTrajectory
 
 from . import cdr
 from . import kernel_cache
-from .dynamics import FORMULATIONS, InverseDynamics, SOLVERS, warm_up
+from .diagnostics import DiagnosticsReport, NodeStats
+from .dynamics import InverseDynamics, warm_up
 from .errors import ModelError
-from .executor import SetpointExecutor
-from .kinematics import ACTUATED_JOINT, SINGULARITY_CONDITION
+from .kinematics import ACTUATED_JOINT
 from .model import default_model, load_model, N_LEGS
-from .setpoints import (ACTUATOR_NAMES, Computed, DEFAULT_INPUT_TIMEOUT,
-                        DEFAULT_MAX_TRAJECTORY_POINTS, DEFAULT_PLATFORM_JOINT, JOINT_STATE_NAMES,
-                        MISSING_MOTION_POLICIES, MOTOR_NAMES, NS, SetpointStream,
-                        STREAM_REASONS, SYNC_POLICIES, TRAJECTORY_REASONS, TrajectoryComputed,
+from .node_parameters import (parameter_exception_text, parameter_problem, PARAMETERS,
+                              StartupError)
+from .node_profile import stage_timing_hook
+from .setpoints import (ACTUATOR_NAMES, Computed, JOINT_STATE_NAMES, MOTOR_NAMES, NS,
+                        SetpointStream, STREAM_REASONS, TRAJECTORY_REASONS, TrajectoryComputed,
                         WRENCH_JOINTS)
+from .trajectory_worker import SUPERSEDED, TrajectoryWorker, WORKER_REASONS
 
 NODE_NAME = 'inverse_dynamics_node'
 #: Reasons the node itself rejects a setpoint for, beyond the stream's (setpoints.py).
@@ -107,192 +99,12 @@ _NS = NS
 #: No QoS-event handlers on the outputs: rclpy gives every publisher two by default
 #: (incompatible QoS, incompatible type), and the executor adds every handler to its wait set
 #: on every wait — 10 of the 22 waitables of the node's outputs, 60 for the joint-wrench
-#: topics; the handlers were about a third of the executor's ~250 µs a message.  A subscriber
-#: with an incompatible QoS or type is still reported on its own side, and the input
-#: subscriptions keep their handlers (a controller whose setpoints cannot arrive is logged).
+#: topics, a large part of the executor's work a message.  A subscriber with an incompatible
+#: QoS or type is still reported on its own side, and the input subscriptions keep their
+#: handlers (a controller whose setpoints cannot arrive is logged).
 _NO_EVENT_HANDLERS = PublisherEventCallbacks(use_default_callbacks=False)
-
-
-class StartupError(Exception):
-    """A parameter or model file that cannot be used: one line naming it."""
-
-
-# ----- parameters ----------------------------------------------------------------------
-def _range(low, high):
-    return {'floating_point_range': [FloatingPointRange(from_value=float(low),
-                                                        to_value=float(high), step=0.0)]}
-
-
-#: name -> (default, type, read_only, description, extra descriptor fields)
-PARAMETERS = {
-    'model_file': (
-        '', ParameterType.PARAMETER_STRING, True,
-        "Model YAML file (spec §2–4). '' = the embedded paper model, identical to the "
-        'installed share/rrrp_dynamics/config/paper_6rrrprr.yaml. Relative paths are relative '
-        'to the working directory.', {}),
-    'base_frame': (
-        'base', ParameterType.PARAMETER_STRING, True,
-        'Frame id of the base frame B: pose, twist and acceleration setpoints must carry it.',
-        {}),
-    'platform_frame': (
-        'platform', ParameterType.PARAMETER_STRING, True,
-        'Frame id of the platform frame P: an external_wrench in it is rotated into B with '
-        'the pose of its setpoint.', {}),
-    'gravity': (
-        [0.0, 0.0, -9.8], ParameterType.PARAMETER_DOUBLE_ARRAY, True,
-        "Gravity g in B (m/s², 3 finite numbers); overrides the model file's gravity.", {}),
-    'formulation': (
-        'exact', ParameterType.PARAMETER_STRING, True,
-        'Newton–Euler formulation: exact (156 unknowns, L3 axial balance) or paper (150).',
-        {'additional_constraints': 'one of: ' + ', '.join(FORMULATIONS)}),
-    'solver': (
-        'gmres', ParameterType.PARAMETER_STRING, True,
-        'Linear solver: gmres (warm-started, preconditioned), direct (sparse LU of every '
-        'matrix) or block (exact block elimination, leg by leg).',
-        {'additional_constraints': 'one of: ' + ', '.join(SOLVERS)}),
-    'solver_rtol': (
-        1e-10, ParameterType.PARAMETER_DOUBLE, False,
-        'Required relative residual |Ax-b|/|b| of the linear solve; a setpoint that misses '
-        'it is rejected (solver_not_converged).',
-        {**_range(0.0, 0.1), 'additional_constraints': '> 0'}),
-    'max_actuator_force': (
-        0.0, ParameterType.PARAMETER_DOUBLE, True,
-        'Plausibility bound on |f_4jz| (N); results beyond it are rejected (force_limit). '
-        "0 = the model's actuator.max_force (1000 N in the paper model).", _range(0.0, 1e12)),
-    'max_motor_torque': (
-        0.0, ParameterType.PARAMETER_DOUBLE, True,
-        'Bound on |τ_m| (N·m) of the drive (model section actuator.drive); setpoints beyond '
-        'it are rejected (torque_limit). 0 = no bound. Needs a drive in the model.',
-        _range(0.0, 1e12)),
-    'input_timeout': (
-        DEFAULT_INPUT_TIMEOUT, ParameterType.PARAMETER_DOUBLE, False,
-        'Largest |pose stamp − input stamp| (s, > 0) at which a twist, acceleration or '
-        'wrench is still used with a pose: an older twist/accel is stale_motion (or zero with '
-        'missing_motion zero), an older wrench is dropped (no load); with sync_policy exact, a '
-        'pose whose twist/accel has not arrived within it is rejected (missing_motion).',
-        {**_range(0.0, 1e6), 'additional_constraints': '> 0'}),
-    'sync_policy': (
-        'latest', ParameterType.PARAMETER_STRING, False,
-        'latest: compute on every pose with the newest twist/accel/wrench. exact: compute only '
-        'when pose, twist and accel with the same header.stamp have all arrived.',
-        {'additional_constraints': 'one of: ' + ', '.join(SYNC_POLICIES)}),
-    'missing_motion': (
-        'reject', ParameterType.PARAMETER_STRING, False,
-        'A missing or stale twist/accel: reject the setpoint, or take it as zero '
-        '(quasi-static feedforward). Only with sync_policy latest.',
-        {'additional_constraints': 'one of: ' + ', '.join(MISSING_MOTION_POLICIES)}),
-    'publish_joint_wrenches': (
-        True, ParameterType.PARAMETER_BOOL, False,
-        'Publish the 30 joint_wrenches/leg<j>/joint<i> topics (off for lean deployments).', {}),
-    'publish_joint_states': (
-        True, ParameterType.PARAMETER_BOOL, False,
-        'Publish joint_states (36 leg joint positions and velocities).', {}),
-    'condition_warn': (
-        1e3, ParameterType.PARAMETER_DOUBLE, False,
-        'Diagnostics WARN when the last leg or platform condition number exceeds this (the '
-        f'core rejects beyond {SINGULARITY_CONDITION:g}).', _range(1.0, SINGULARITY_CONDITION)),
-    'platform_joint_name': (
-        DEFAULT_PLATFORM_JOINT, ParameterType.PARAMETER_STRING, True,
-        'The one joint name of a setpoint message (its joint_names must be [this]).', {}),
-    'max_trajectory_points': (
-        DEFAULT_MAX_TRAJECTORY_POINTS, ParameterType.PARAMETER_INTEGER, False,
-        'Largest setpoint trajectory computed; a longer one is rejected whole '
-        '(too_many_points).', {'integer_range': [IntegerRange(from_value=1, to_value=1_000_000,
-                                                              step=1)]}),
-    'qos_depth': (
-        10, ParameterType.PARAMETER_INTEGER, True,
-        'History depth of every subscription and publication (reliable, keep-last, volatile).',
-        {'integer_range': [IntegerRange(from_value=1, to_value=1000, step=1)]}),
-    'diagnostics_period': (
-        1.0, ParameterType.PARAMETER_DOUBLE, True,
-        'Period of the /diagnostics report (s).', _range(0.01, 3600.0)),
-}
-
-
-def _parameter_problem(name: str, value) -> str | None:
-    """
-    Say why ``value`` is not acceptable for ``name`` (None: fine).
-
-    Ranges and types are also enforced by the descriptors; this covers what they cannot
-    express.
-    """
-    if value is None:           # e.g. `gravity: []` in a params file: a value without a type
-        return 'has no value (an empty list has no type)'
-    if name == 'sync_policy' and value not in SYNC_POLICIES:
-        return f'must be one of {", ".join(SYNC_POLICIES)}, got {value!r}'
-    if name == 'missing_motion' and value not in MISSING_MOTION_POLICIES:
-        return f'must be one of {", ".join(MISSING_MOTION_POLICIES)}, got {value!r}'
-    if name == 'formulation' and value not in FORMULATIONS:
-        return f'must be one of {", ".join(FORMULATIONS)}, got {value!r}'
-    if name == 'solver' and value not in SOLVERS:
-        return f'must be one of {", ".join(SOLVERS)}, got {value!r}'
-    if name == 'solver_rtol' and not 0.0 < value < 1.0:
-        return f'must be > 0 (and ≤ 0.1), got {value!r}'
-    if name in ('base_frame', 'platform_frame', 'platform_joint_name'):
-        if not value or value.startswith('/') or any(c.isspace() for c in value):
-            return f'must be non-empty, without a leading "/" or spaces, got {value!r}'
-    if name == 'gravity':
-        if len(value) != 3 or not all(math.isfinite(x) for x in value):
-            return f'must be 3 finite numbers, got {list(value)!r}'
-    if name in ('input_timeout', 'max_actuator_force', 'max_motor_torque', 'condition_warn',
-                'diagnostics_period') and not math.isfinite(value):
-        return f'must be finite, got {value!r}'
-    if name == 'input_timeout' and not value > 0.0:      # SetpointStream.configure's bound
-        return f'must be > 0 s, got {value!r}'
-    return None
-
-
-def _parameter_exception_text(err: ParameterException) -> str:
-    """Return rclpy's message without the parameter name it appends (``…: qos_depth``)."""
-    text = str(err)
-    appended = re.search(r': ([A-Za-z_][\w.]*)$', text)
-    if appended and appended.group(1) in text[:appended.start()]:
-        return text[:appended.start()]
-    return text
-
-
-# ----- statistics ----------------------------------------------------------------------
-class _Stats:
-    """Counters and last values shown in /diagnostics (touched by executor callbacks only)."""
-
-    def __init__(self):
-        self.computed = 0
-        self.rejected = 0
-        self.by_reason = dict.fromkeys(REJECT_REASONS, 0)
-        self.last_error = ''
-        self.last_rejected = False       # the most recent decision was a rejection
-        self.period_rejected = 0         # rejections since the last diagnostics report
-        self.period_wrench_dropped = 0
-        self.wrench_dropped = 0          # as far as logged (the stream counts them)
-        self.solver_iterations = None
-        self.residual = None
-        self.ik_iterations = None
-        self.leg_condition = None
-        self.platform_condition = None
-        self.time_last = 0
-        self.time_sum = 0
-        self.time_max = 0
-        self.ages = {'twist': None, 'accel': None, 'wrench': None}
-        self.pose_latency = None         # node clock at computation − pose stamp (ns)
-        self.last_computed_clock = None  # node clock (ns) of the last computed setpoint
-        self.trajectory_last_error = ''
-        self.trajectory_points = None    # of the last trajectory computed
-        self.trajectory_time = None      # ns, its message entry -> published
-        self.period_trajectory_rejected = 0
-        self.last_outcome = None         # the last Computed, read at the next report
-
-    def settle(self):
-        """Fill the last values from the last computed setpoint (kept on the hot path)."""
-        outcome, self.last_outcome = self.last_outcome, None
-        if outcome is None:
-            return
-        result, motion = outcome.result, outcome.result.motion
-        self.solver_iterations = result.solver_iterations
-        self.residual = result.residual
-        self.ik_iterations = motion.ik_iterations
-        self.leg_condition = float(np.max(motion.leg_condition))
-        self.platform_condition = float(motion.platform_condition)
-        self.ages.update(outcome.ages)
+#: diagnostics' levels (OK, WARN, ERROR) as DiagnosticStatus has them.
+_LEVELS = (DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR)
 
 
 class InverseDynamicsNode(Node):
@@ -338,9 +150,10 @@ class InverseDynamicsNode(Node):
                                       params['input_timeout'], self._base_frame,
                                       self._platform_frame, params['platform_joint_name'],
                                       params['max_trajectory_points'])
-        self._condition_warn = params['condition_warn']
         self._publish_states = params['publish_joint_states']
-        self._stats = _Stats()
+        self._stats = NodeStats()
+        self._report = DiagnosticsReport(params['condition_warn'], params['diagnostics_period'])
+        self._profile = stage_timing_hook()      # None unless RRRP_NODE_PROFILE is set
 
         depth = params['qos_depth']
         # Reliable keep-last: a bounded queue (no unbounded memory when the node falls
@@ -380,8 +193,9 @@ class InverseDynamicsNode(Node):
                 msg_type, topic,
                 lambda data, m=method, d=decode, k=kind: self._feed(m, d, data, k),
                 self._qos, raw=True)
-        self._diag_period = params['diagnostics_period']
-        self.create_timer(self._diag_period, self._publish_diagnostics)
+        # Trajectories are computed on a thread of their own: single setpoints keep flowing.
+        self._worker = TrajectoryWorker(self._compute_trajectory, self._supersede_trajectory)
+        self.create_timer(params['diagnostics_period'], self._publish_diagnostics)
 
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
@@ -404,9 +218,9 @@ class InverseDynamicsNode(Node):
             try:
                 value = self.declare_parameter(name, default, descriptor).value
             except ParameterException as err:
-                raise StartupError(f'parameter {name}: {_parameter_exception_text(err)}'
+                raise StartupError(f'parameter {name}: {parameter_exception_text(err)}'
                                    ) from None
-            problem = _parameter_problem(name, value)
+            problem = parameter_problem(name, value)
             if problem:
                 raise StartupError(f'parameter {name}: {problem}')
             values[name] = value
@@ -423,7 +237,7 @@ class InverseDynamicsNode(Node):
             if param.name not in PARAMETERS:
                 continue
             try:
-                problem = _parameter_problem(param.name, param.value)
+                problem = parameter_problem(param.name, param.value)
             except (TypeError, ValueError):
                 problem = f'wrong type {type(param.value).__name__}'
             if problem:
@@ -445,7 +259,7 @@ class InverseDynamicsNode(Node):
             elif name == 'max_trajectory_points':
                 stream.max_trajectory_points = int(value)
             elif name == 'condition_warn':
-                self._condition_warn = float(value)
+                self._report.condition_warn = float(value)
             elif name == 'publish_joint_states':
                 self._publish_states = bool(value)
                 if value and self._pub_states is None:
@@ -504,6 +318,11 @@ class InverseDynamicsNode(Node):
     def dynamics(self) -> InverseDynamics:
         return self._dyn
 
+    @property
+    def profile(self):
+        """Return the stage timing RRRP_NODE_PROFILE asks for (a StageProfile), or None."""
+        return self._profile
+
     def counters(self) -> dict:
         """
         Return the counters as in /diagnostics.
@@ -511,19 +330,46 @@ class InverseDynamicsNode(Node):
         computed, rejected, rejected.<reason>, received.<input>, malformed.<input>,
         trajectory_computed, trajectory_rejected(.<reason>) as in /diagnostics.
         """
-        st, counts = self._stats, self._stream.counters
-        out = {'computed': st.computed, 'rejected': st.rejected}
-        out.update({f'rejected.{r}': n for r, n in st.by_reason.items()})
-        out.update({f'received.{t}': counts.received[t] for t in RECEIVED})
-        out.update({f'malformed.{t}': counts.malformed[t] for t in INPUTS})
-        out['trajectory_computed'] = counts.trajectories
-        out['trajectory_rejected'] = sum(counts.trajectory_rejected.values())
-        out.update({f'trajectory_rejected.{r}': counts.trajectory_rejected[r]
-                    for r in TRAJECTORY_REJECT_REASONS})
+        return self._counts(self._stream.counters.snapshot())
+
+    def trajectories_idle(self) -> bool:
+        """Return whether no trajectory is waiting for or being computed by the worker."""
+        return self._worker.idle()
+
+    def destroy_node(self):
+        """Let a trajectory being computed end (and its answer go out), then destroy."""
+        worker = getattr(self, '_worker', None)
+        if worker is not None:
+            worker.stop()
+        super().destroy_node()
+
+    @staticmethod
+    def _counts(snapshot: dict) -> dict:
+        rejected, trajectory_rejected = snapshot['rejected'], snapshot['trajectory_rejected']
+        reasons = REJECT_REASONS + tuple(r for r in rejected if r not in REJECT_REASONS)
+        out = {'computed': snapshot['computed'], 'rejected': sum(rejected.values())}
+        out.update({f'rejected.{r}': rejected[r] for r in reasons})
+        out.update({f'received.{t}': snapshot['received'][t] for t in RECEIVED})
+        out.update({f'malformed.{t}': snapshot['malformed'][t] for t in INPUTS})
+        out['trajectory_computed'] = snapshot['trajectories']
+        out['trajectory_rejected'] = sum(trajectory_rejected.values())
+        out.update({f'trajectory_rejected.{r}': trajectory_rejected[r]
+                    for r in TRAJECTORY_REJECT_REASONS + WORKER_REASONS})
         return out
 
     # ----- input callbacks: CDR bytes → the stream → outcomes ---------------------------------
     def _feed(self, method, decode, data, kind):
+        profile = self._profile
+        if profile is None:
+            self._feed_one(method, decode, data, kind, None)
+            return
+        profile.begin()
+        try:
+            self._feed_one(method, decode, data, kind, profile)
+        finally:
+            profile.end()
+
+    def _feed_one(self, method, decode, data, kind, profile):
         t0 = time.perf_counter_ns()
         try:
             try:
@@ -531,57 +377,80 @@ class InverseDynamicsNode(Node):
             except cdr.CdrError as err:
                 outcomes = self._stream.malformed(kind, str(err))
             else:
+                if profile is not None:
+                    profile.mark('decode')
                 if kind == 'setpoint' and len(item.counts) != 1:
-                    self._trajectory(item, t0)
+                    # Counted and its settings taken now; computed on the worker.
+                    self._worker.submit((self._stream.trajectory_request(item, threads=1),
+                                         t0))
                     return
                 outcomes = method(item)
         except Exception as err:   # noqa: BLE001 — a message must never crash the node
-            self._reject('internal_error', f'{type(err).__name__}: {err}')
-            self.get_logger().error(f'unexpected error on a setpoint: {err!r}',
-                                    throttle_duration_sec=5.0)
+            self._internal_error(err)
             return
+        if profile is not None:
+            profile.mark('core')
         self._handle(outcomes, t0)
+        if profile is not None:
+            profile.mark('publish')
 
-    def _trajectory(self, item, t0):
-        """Answer a setpoint message of N ≠ 1 points: a feedforward_trajectory."""
+    def _internal_error(self, err, computed=False):
+        """Count and log an unexpected error on a setpoint (``computed``: after the core)."""
+        self._stream.counters.reject('internal_error', computed)
+        self._note_rejected('internal_error', f'{type(err).__name__}: {err}')
+        self.get_logger().error(f'unexpected error on a setpoint: {err!r}',
+                                throttle_duration_sec=5.0)
+
+    # ----- trajectories: on the worker thread --------------------------------------------
+    def _compute_trajectory(self, job):
+        """Answer a setpoint message of N ≠ 1 points: a feedforward_trajectory (worker)."""
+        request, t0 = job
+        cpu = time.thread_time_ns() if self._profile is not None else 0
+        computed = False
         try:
-            outcome = self._stream.trajectory(item)
+            outcome = request.run()
             if not isinstance(outcome, TrajectoryComputed):
                 self._reject_trajectory(outcome.reason, outcome.message)
                 return
+            computed = True
             result = outcome.result
             q4, qd4, qdd4 = (a[:, :, ACTUATED_JOINT] for a in (result.q, result.qd, result.qdd))
             self._pub_trajectory.publish(self._trajectory_msg.serialized(
                 outcome.stamp, q4, qd4, qdd4, result.actuator_forces, outcome.times))
         except Exception as err:   # noqa: BLE001 — a message must never crash the node
-            self._stream.counters.trajectory_rejected['internal_error'] += 1
+            self._stream.counters.reject_trajectory('internal_error', computed)
             self._reject_trajectory('internal_error', f'{type(err).__name__}: {err}')
             return
         st = self._stats
         st.trajectory_points = len(result.actuator_forces)
         st.trajectory_time = time.perf_counter_ns() - t0
+        if self._profile is not None:
+            self._profile.timed('trajectory', cpu)
+
+    def _supersede_trajectory(self, job):
+        """Give up a trajectory still waiting for the worker: a newer one arrived."""
+        request, _ = job
+        self._stream.counters.reject_trajectory(SUPERSEDED)
+        self._reject_trajectory(SUPERSEDED, f'stamp {request.item.stamp / _NS:.9f} s: a newer '
+                                'trajectory arrived before it was started')
 
     def _reject_trajectory(self, reason, message):
-        st = self._stats
-        st.trajectory_last_error = f'{reason}: {message}'
-        st.period_trajectory_rejected += 1
+        self._stats.trajectory_last_error = f'{reason}: {message}'
         self.get_logger().warning(f'setpoint trajectory rejected ({reason}): {message}',
                                   throttle_duration_sec=1.0)
 
+    # ----- single setpoints --------------------------------------------------------------
     def _handle(self, outcomes, t0):
-        """Publish every computed setpoint, count every rejected one."""
-        dropped = self._stream.counters.wrench_dropped - self._stats.wrench_dropped
-        if dropped:
-            self._stats.wrench_dropped += dropped
-            self._stats.period_wrench_dropped += dropped
-            self.get_logger().warning(
-                'external_wrench dropped: its stamp is more than input_timeout from the pose '
-                'stamp; computing without load', throttle_duration_sec=1.0)
+        """Publish every computed setpoint, log every rejected one (the stream counted it)."""
         for outcome in outcomes:
+            if outcome.wrench_dropped:
+                self.get_logger().warning(
+                    'external_wrench dropped: its stamp is more than input_timeout from the '
+                    'pose stamp; computing without load', throttle_duration_sec=1.0)
             if isinstance(outcome, Computed):
                 self._publish_computed(outcome, t0)
             else:
-                self._reject(outcome.reason, outcome.message)
+                self._note_rejected(outcome.reason, outcome.message)
 
     def _publish_computed(self, outcome, t0):
         result, motion = outcome.result, outcome.result.motion
@@ -590,26 +459,15 @@ class InverseDynamicsNode(Node):
             if not (np.isfinite(result.actuator_forces).all() and np.isfinite(motion.q).all()
                     and np.isfinite(motion.qd).all()
                     and (not wrenches or np.isfinite(result.joint_wrenches).all())):
-                self._reject('non_finite_result', 'the core returned a non-finite value')
+                self._stream.counters.reject('non_finite_result', computed=True)
+                self._note_rejected('non_finite_result', 'the core returned a non-finite value')
                 return
-            stamp = outcome.stamp
-            self._publish(stamp, result, wrenches)
+            self._publish(outcome.stamp, result, wrenches)
         except Exception as err:   # noqa: BLE001 — a message must never crash the node
-            self._reject('internal_error', f'{type(err).__name__}: {err}')
-            self.get_logger().error(f'unexpected error on a setpoint: {err!r}',
-                                    throttle_duration_sec=5.0)
+            self._internal_error(err, computed=True)
             return
-        st = self._stats
-        elapsed = time.perf_counter_ns() - t0
-        st.computed += 1
-        st.last_rejected = False
-        st.time_last = elapsed
-        st.time_sum += elapsed
-        st.time_max = max(st.time_max, elapsed)
-        st.last_outcome = outcome
-        now = self.get_clock().now().nanoseconds
-        st.pose_latency = now - outcome.stamp
-        st.last_computed_clock = now
+        self._stats.published(outcome, time.perf_counter_ns() - t0,
+                              self.get_clock().now().nanoseconds)
 
     def _publish(self, stamp_ns, result, wrenches):
         # An output without a subscriber is not written (≈ 12 µs of DDS each, doc/node.md).
@@ -642,97 +500,38 @@ class InverseDynamicsNode(Node):
                     if subscribed:
                         pub.publish(data)
 
-    def _reject(self, reason, message):
-        st = self._stats
-        if reason not in st.by_reason:
-            st.by_reason[reason] = 0        # a reason a future core may add
-        st.by_reason[reason] += 1
-        st.rejected += 1
-        st.period_rejected += 1
-        st.last_rejected = True
-        st.last_error = f'{reason}: {message}'
+    def _note_rejected(self, reason, message):
+        """Keep and log a rejected setpoint's reason (counted where it was rejected)."""
+        self._stats.rejected(reason, message)
         self.get_logger().warning(f'setpoint rejected ({reason}): {message}',
                                   throttle_duration_sec=1.0)
 
     # ----- diagnostics -----------------------------------------------------------------------
     def _publish_diagnostics(self):
-        st = self._stats
-        st.settle()
-        now = self.get_clock().now()
-        level, message = DiagnosticStatus.OK, f'{st.computed} setpoints computed'
-        warnings = []
-        if st.computed == 0 and st.rejected == 0:
-            message = 'waiting for pose_setpoint'
-        worst = max((c for c in (st.leg_condition, st.platform_condition) if c is not None),
-                    default=None)
-        if worst is not None and worst > self._condition_warn:
-            warnings.append(f'near a singularity: condition number {worst:.3g} > '
-                            f'condition_warn {self._condition_warn:g}')
-        if st.period_rejected:
-            warnings.append(f'{st.period_rejected} setpoints rejected in the last '
-                            f'{self._diag_period:g} s')
-        if st.period_wrench_dropped:
-            warnings.append(f'{st.period_wrench_dropped} stale external_wrench dropped')
-        if st.period_trajectory_rejected:
-            warnings.append(f'{st.period_trajectory_rejected} setpoint trajectories rejected in '
-                            f'the last {self._diag_period:g} s')
-        if warnings:
-            level, message = DiagnosticStatus.WARN, '; '.join(warnings)
-        if st.last_rejected:
-            level, message = DiagnosticStatus.ERROR, f'last setpoint rejected: {st.last_error}'
-        st.period_rejected = st.period_wrench_dropped = st.period_trajectory_rejected = 0
-
-        def fmt(value, spec='.6g'):
-            return '' if value is None else format(value, spec)
-
-        def seconds(ns):
-            return '' if ns is None else format(ns / _NS, '.6g')
-
-        mean = st.time_sum / st.computed if st.computed else None
-        counts = self.counters()
-        since = (None if st.last_computed_clock is None
-                 else now.nanoseconds - st.last_computed_clock)
-        values = [
-            ('computed', str(st.computed)),
-            ('rejected', str(st.rejected)),
-            *((f'rejected.{reason}', str(n)) for reason, n in st.by_reason.items()),
-            ('last_error', st.last_error),
-            *((key, str(n)) for key, n in counts.items() if key.startswith('trajectory_')),
-            ('trajectory_last_error', st.trajectory_last_error),
-            ('trajectory_points_last', fmt(st.trajectory_points, 'd')),
-            ('trajectory_time_last_ms', fmt(None if st.trajectory_time is None
-                                            else st.trajectory_time / 1e6, '.4f')),
-            ('solver_iterations', fmt(st.solver_iterations, 'd')),
-            ('solver_residual', fmt(st.residual, '.3e')),
-            ('ik_iterations', fmt(st.ik_iterations, 'd')),
-            ('leg_condition_max', fmt(st.leg_condition)),
-            ('platform_condition', fmt(st.platform_condition)),
-            ('condition_warn', format(self._condition_warn, 'g')),
-            ('compute_time_last_ms', fmt(st.time_last / 1e6 if st.computed else None, '.4f')),
-            ('compute_time_mean_ms', fmt(None if mean is None else mean / 1e6, '.4f')),
-            ('compute_time_max_ms', fmt(st.time_max / 1e6 if st.computed else None, '.4f')),
-            ('input_age.twist_s', seconds(st.ages['twist'])),
-            ('input_age.accel_s', seconds(st.ages['accel'])),
-            ('input_age.wrench_s', seconds(st.ages['wrench'])),
-            ('pose_latency_s', seconds(st.pose_latency)),
-            ('time_since_last_computed_s', seconds(since)),
-            ('wrench_dropped', str(st.wrench_dropped)),
-            ('motion_zeroed', str(self._stream.counters.motion_zeroed)),
-            ('ignored_inputs', str(self._stream.counters.ignored_inputs)),
-            ('pending_setpoints', str(self._stream.pending_setpoints)),
-            *((key, str(n)) for key, n in counts.items()
-              if key.startswith(('received.', 'malformed.'))),
-            ('sync_policy', self._stream.sync_policy),
-            ('model', self._model_source),
-            ('drive', self._drive_summary()),
-        ]
-        status = DiagnosticStatus(
-            level=level, name=f'{self.get_fully_qualified_name().lstrip("/")}: inverse dynamics',
-            message=message, hardware_id=self._model_source,
-            values=[KeyValue(key=k, value=v) for k, v in values])
-        array = DiagnosticArray(status=[status])
-        array.header.stamp = now.to_msg()
-        self._pub_diag.publish(array)
+        cpu = time.thread_time_ns() if self._profile is not None else 0
+        try:
+            now = self.get_clock().now()
+            snapshot = self._stream.counters.snapshot()
+            counts = self._counts(snapshot)
+            counts.update({key: snapshot[key]
+                           for key in ('wrench_dropped', 'motion_zeroed', 'ignored_inputs')})
+            level, message, values = self._report.make(
+                counts, self._stats, now_ns=now.nanoseconds,
+                pending=self._stream.pending_setpoints, sync_policy=self._stream.sync_policy,
+                model=self._model_source, drive=self._drive_summary())
+            status = DiagnosticStatus(
+                level=_LEVELS[level], message=message, hardware_id=self._model_source,
+                name=f'{self.get_fully_qualified_name().lstrip("/")}: inverse dynamics',
+                values=[KeyValue(key=k, value=v) for k, v in values])
+            array = DiagnosticArray(status=[status])
+            array.header.stamp = now.to_msg()
+            self._pub_diag.publish(array)
+        except Exception as err:   # noqa: BLE001 — a report must never crash the node
+            self._stream.counters.report_failed()
+            self.get_logger().error(f'unexpected error in the diagnostics report: {err!r}',
+                                    throttle_duration_sec=5.0)
+        if self._profile is not None:
+            self._profile.timed('diagnostics', cpu)
 
     def _drive_summary(self) -> str:
         """/diagnostics value ``drive``: off, or on with its ratio and torque bound."""
@@ -744,137 +543,7 @@ class InverseDynamicsNode(Node):
                 f'max_motor_torque {"off" if bound is None else format(bound, "g") + " N·m"}')
 
 
-# ----- executable ----------------------------------------------------------------------------
-USAGE = f"""usage: {NODE_NAME} [--ros-args [-p NAME:=VALUE] [--params-file FILE] [-r FROM:=TO]]
-
-Inverse-dynamics feedforward node of the 6-RR-RP-RR manipulator (package rrrp_dynamics).
-Parameters: {', '.join(PARAMETERS)}.
-"""
-
-
-def _rcl_message(err) -> str:
-    """Return rcl's error text on one line, without its source locations."""
-    text = re.sub(r',? at /\S+:\d+', '', str(err))
-    return ' '.join(text.split())
-
-
-def _error(message: str) -> int:
-    print(f'{NODE_NAME}: error: {message}', file=sys.stderr, flush=True)
-    return 2
-
-
-class _SignalState:
-    rclpy_handles_them = False     # set once rclpy.init() has installed its handlers
-
-
-_signals = _SignalState()
-
-
-def _on_stop_signal(signum, frame):
-    """
-    Handle SIGINT/SIGTERM at the Python level, after rclpy's handler.
-
-    rclpy's handler, installed by rclpy.init(), shuts the context down first and then calls
-    this one.  Before rclpy.init(): KeyboardInterrupt (main() exits 0).  Afterwards nothing:
-    the context shutdown stops spin(), and a KeyboardInterrupt would only break off the
-    clean-up (a second Ctrl-C, or ``ros2 launch`` under ``timeout -s INT`` which signals the
-    process group and the node: a traceback and exit -2 from inside destroy_node()).
-    """
-    if not _signals.rclpy_handles_them:
-        raise KeyboardInterrupt
-
-
-def _stop_quietly_on_signals():
-    # Before rclpy.init(), which keeps this handler as the one it chains to.
-    if threading.current_thread() is threading.main_thread():
-        signal.signal(signal.SIGINT, _on_stop_signal)
-        signal.signal(signal.SIGTERM, _on_stop_signal)
-
-
-def _ignore_stop_signals():
-    if threading.current_thread() is threading.main_thread():
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
-        signal.signal(signal.SIGTERM, signal.SIG_IGN)
-
-
-@contextlib.contextmanager
-def _signals_held():
-    stop = {signal.SIGINT, signal.SIGTERM}
-    held = threading.current_thread() is threading.main_thread()
-    if held:
-        signal.pthread_sigmask(signal.SIG_BLOCK, stop)
-    try:
-        yield
-    finally:
-        if held:
-            signal.pthread_sigmask(signal.SIG_UNBLOCK, stop)
-
-
 def main(args=None) -> int:
-    """
-    Run the console script ``inverse_dynamics_node``.
-
-    Console script ``inverse_dynamics_node``: spin until Ctrl-C / SIGTERM (exit 0);
-    a bad parameter or model file exits with one line on stderr and code 2.
-    """
-    argv = sys.argv if args is None else list(args)
-    try:
-        extra = remove_ros_args(argv)[1:]
-    except Exception as err:   # noqa: BLE001 — RCLInvalidROSArgsError: bad --ros-args
-        return _error(_rcl_message(err))
-    if '-h' in extra or '--help' in extra:
-        print(USAGE, end='')
-        return 0
-    if extra:
-        return _error(f'unexpected arguments {extra} (ROS arguments go after --ros-args)')
-    _stop_quietly_on_signals()
-    try:
-        # The default signal handlers (SIGINT and SIGTERM) shut the context down, which
-        # ends spin() with ExternalShutdownException: both are a clean stop.  A signal that
-        # shut the context down while the executor is made would leave a half-made one (an
-        # RCLError, and a traceback from its __del__): signals are held back until it exists.
-        # Held in this thread before any other exists, they are held in rclpy's threads
-        # (which inherit the mask) for good, and delivered here when released.
-        # Not rclpy.experimental.EventsExecutor (rclpy 7.1.6), although it took 0.3–0.6 ms
-        # less CPU a setpoint in bench/node_latency.py and runs callbacks in arrival order:
-        # its spin() runs no callback, at 100 % CPU, and ignores SIGINT/SIGTERM; spun with
-        # spin_once it works, but its event queue has no bound: +104 MB of RSS in
-        # test_robust_flood's 30 s flood, where SingleThreadedExecutor grows by 20 kB.
-        with _signals_held():
-            rclpy.init(args=argv)
-            _signals.rclpy_handles_them = True
-            executor = SetpointExecutor()
-    except Exception as err:   # noqa: BLE001 — RCLError: unparsable --ros-args, params file
-        return _error(_rcl_message(err))
-    node = None
-    try:
-        try:
-            node = InverseDynamicsNode()
-        except StartupError as err:
-            return _error(str(err))
-        except ParameterException as err:      # e.g. use_sim_time of a wrong type
-            return _error(f'bad parameter: {_parameter_exception_text(err)}')
-        except Exception:
-            if not rclpy.ok():         # a signal arrived during start-up
-                return 0
-            raise
-        executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except Exception:
-        if rclpy.ok():
-            raise
-        # A signal at the end of start-up shut the context down: a clean stop too.
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-        # Python's finalisation puts SIGINT back to SIG_DFL (a late Ctrl-C: exit -2); an
-        # ignored signal it leaves alone.
-        _ignore_stop_signals()
-    return 0
-
-
-if __name__ == '__main__':
-    sys.exit(main())
+    """Run the console script ``inverse_dynamics_node`` (node_main.main, which imports this)."""
+    from .node_main import main as run
+    return run(args)

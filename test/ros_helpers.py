@@ -34,7 +34,7 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 from rrrp_dynamics import live_replay
-from rrrp_dynamics.executor import SetpointExecutor
+from rrrp_dynamics.executor import make_executor
 from rrrp_dynamics.setpoints import stamp_ns  # noqa: F401  (the package's, re-exported)
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
@@ -157,14 +157,15 @@ def rss_kib(pid: int) -> int:
 
 class Spinner:
     """
-    The node's executor (SetpointExecutor) spinning nodes in a daemon thread.
+    The node's executor spinning nodes in a daemon thread.
 
-    The node's executor spinning nodes in a daemon thread; ``stop()`` reports a
-    callback that raised (which would have killed a node's executor).
+    The executor the node's main() makes (``make_executor``: SetpointExecutor, or rclpy's
+    with RRRP_EXECUTOR=rclpy); ``stop()`` reports a callback that raised (which would have
+    killed a node's executor).
     """
 
     def __init__(self, ctx, *nodes):
-        self.executor = SetpointExecutor(context=ctx)
+        self.executor = make_executor(context=ctx)
         for node in nodes:
             self.executor.add_node(node)
         self.error = None

@@ -10,8 +10,9 @@ The README's and doc/'s code blocks work as written.
   of ``config/`` (the model files).  A
   ``replay --live`` needs a running node: it is stood in for by the offline replay of the
   same bag (the two agree to ~1e-12 N, test_bag.py checks that), so that the commands after
-  it run.  Commands that need a live node or the ros2 CLI are skipped with the reason
-  (issue #13 runs the ros2 tools in CI); ``make demo`` is test_demo.py's.
+  it run.  Commands that need a live node or the ros2 CLI are not run (issue #13 runs the
+  ros2 tools in CI; ``make demo`` is test_demo.py's) but checked for what can be checked
+  here: scripts, options, launch files, Makefile targets, known setup programs.
 - The Python blocks run as written.
 """
 from __future__ import annotations
@@ -155,11 +156,49 @@ ALL_COMMANDS = [(path.relative_to(ROOT).as_posix(), command)
 
 
 NOT_RUN = [(doc, command) for doc, command in ALL_COMMANDS if runnable(command)]
+#: Programs of the docs' setup steps (a ROS machine, a workspace): not run, known by name.
+SETUP_PROGRAMS = {'source', 'mkdir', 'git', 'cd', 'sudo', 'rosdep', 'colcon', 'python3',
+                  'export', '~/ros_venv/bin/pip', '../shared/ros-tools/install.sh'}
+#: ros2 CLI verbs the docs may use.
+ROS2_VERBS = {'run', 'launch', 'topic', 'param', 'node', 'bag', 'service', 'interface', 'pkg'}
 
 
-@pytest.mark.parametrize('doc, command', NOT_RUN, ids=[c for _, c in NOT_RUN])
-def test_commands_that_cannot_run_here(doc, command):
-    pytest.skip(f'{doc}: {runnable(command)}')
+def test_every_command_not_run_here_is_checked_otherwise():
+    """
+    Check each documented command that cannot run here for what can be checked.
+
+    A bench script exists and has every option given; ``ros2 run`` runs a console script of
+    setup.py (or the CLI), ``ros2 launch`` a launch file of launch/; ``make`` a Makefile
+    target; a console script by path is one of setup.py's; a synopsis names a command of
+    the parser; anything else is a known setup program (a typo such as ``rrrp-dynamic
+    solve`` is none of these).
+    """
+    setup = (ROOT / 'setup.py').read_text(encoding='utf-8')
+    makefile = (ROOT / 'Makefile').read_text(encoding='utf-8')
+    commands = subparsers()
+    for doc, command in NOT_RUN:
+        words, where = command.split(), f'{doc}: {command}'
+        if words[0] == 'python' and words[1].startswith('bench/'):
+            script = ROOT / words[1]
+            assert script.is_file(), where
+            source = script.read_text(encoding='utf-8')
+            for option in re.findall(r'(?<!\S)--[\w-]+', command):
+                assert f"'{option}'" in source, f'{where}: no option {option}'
+        elif words[0] == 'ros2':
+            assert words[1] in ROS2_VERBS, where
+            if words[1:3] == ['run', 'rrrp_dynamics']:
+                assert words[3] == 'rrrp-dynamics' or f"'{words[3]} = rrrp_dynamics." in setup, \
+                    where
+            if words[1:3] == ['launch', 'rrrp_dynamics']:
+                assert (ROOT / 'launch' / words[3]).is_file(), where
+        elif words[0] == 'make':
+            assert re.search(rf'^{re.escape(words[1])}:', makefile, re.MULTILINE), where
+        elif words[0].startswith('.venv/bin/'):
+            assert f"'{words[0].split('/')[-1]} = rrrp_dynamics." in setup, where
+        elif words[0] == 'rrrp-dynamics':
+            assert SYNOPSIS.search(command) and words[1] in commands, where
+        else:
+            assert words[0] in SETUP_PROGRAMS, f'{where}: not a command known to the docs'
 
 
 @pytest.mark.parametrize('doc', sorted({doc for doc, command in ALL_COMMANDS

@@ -16,12 +16,13 @@ from rcl_interfaces.srv import GetParameters
 import rclpy
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.event_handler import SubscriptionEventCallbacks
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.task import Future
 import ros_helpers as rh
 from ros_helpers import TIMEOUT
-from rrrp_dynamics.executor import SetpointExecutor
+from rrrp_dynamics import executor as executor_module
+from rrrp_dynamics.executor import fast_path_problems, make_executor, SetpointExecutor
 from std_msgs.msg import Int64
 
 DOMAIN_ID = rh.module_domain(54)
@@ -48,7 +49,8 @@ def _deliver(ctx, executor, make_callbacks):
         node.create_timer(0.01, lambda: ticks.append(1))
         pub = node.create_publisher(Int64, 'numbers', qos)
         executor.add_node(node)
-        rh.wait_until(lambda: pub.get_subscription_count() == 2, TIMEOUT)
+        rh.wait_until(lambda: pub.get_subscription_count() == 2, 'both subscriptions matched',
+                      TIMEOUT)
         for k in range(COUNT):
             pub.publish(Int64(data=k))
         for _ in range(100 * COUNT):
@@ -116,7 +118,8 @@ def test_an_exception_in_a_callback_ends_spin_once(ctx, executor_type):
         node.create_subscription(Int64, 'boom', boom, 10)
         pub = node.create_publisher(Int64, 'boom', 10)
         executor.add_node(node)
-        rh.wait_until(lambda: pub.get_subscription_count() == 1, TIMEOUT)
+        rh.wait_until(lambda: pub.get_subscription_count() == 1, 'the subscription matched',
+                      TIMEOUT)
         pub.publish(Int64(data=1))
         pub.publish(Int64(data=2))
         with pytest.raises(_Boom):
@@ -305,3 +308,77 @@ def test_a_context_shut_down_ends_spin_with_external_shutdown():
         assert errors == ['external shutdown']
         executor.shutdown()
         node.destroy_node()
+
+
+# ----- the start-up check: the fast path only on the rclpy it was written for -----------------
+def _made(ctx, monkeypatch, variable=None):
+    """Return (the executor make_executor makes, its warnings)."""
+    if variable is None:
+        monkeypatch.delenv('RRRP_EXECUTOR', raising=False)
+    else:
+        monkeypatch.setenv('RRRP_EXECUTOR', variable)
+    warnings = []
+    executor = make_executor(context=ctx, warn=warnings.append)
+    executor.shutdown()
+    return executor, warnings
+
+
+def test_this_rclpy_gets_the_fast_path(ctx, monkeypatch):
+    assert fast_path_problems() == []
+    executor, warnings = _made(ctx, monkeypatch)
+    assert type(executor) is SetpointExecutor and warnings == []
+    executor, warnings = _made(ctx, monkeypatch, 'setpoint')
+    assert type(executor) is SetpointExecutor and warnings == []
+
+
+def test_rrrp_executor_rclpy_forces_rclpys_executor(ctx, monkeypatch):
+    executor, warnings = _made(ctx, monkeypatch, 'rclpy')
+    assert type(executor) is SingleThreadedExecutor
+    assert len(warnings) == 1 and warnings[0].endswith(': RRRP_EXECUTOR=rclpy')
+
+
+def test_an_unknown_rrrp_executor_is_named_and_falls_back(ctx, monkeypatch):
+    executor, warnings = _made(ctx, monkeypatch, 'fast')
+    assert type(executor) is SingleThreadedExecutor
+    assert len(warnings) == 1 and "RRRP_EXECUTOR='fast'" in warnings[0]
+
+
+@pytest.mark.parametrize('version, named', [('8.0.0', 'rclpy 8.0.0, not 7.x'),
+                                            (None, 'rclpy of unknown version, not 7.x')])
+def test_another_rclpy_version_falls_back(ctx, monkeypatch, version, named):
+    monkeypatch.setattr(executor_module, 'rclpy_version', lambda: version)
+    executor, warnings = _made(ctx, monkeypatch)
+    assert type(executor) is SingleThreadedExecutor
+    assert len(warnings) == 1 and named in warnings[0]
+
+
+@pytest.mark.parametrize('owner, member', [(Executor, '_take_guard_condition'),
+                                           (Executor, '_make_handler'),
+                                           (SingleThreadedExecutor, '_spin_once_impl')])
+def test_a_missing_executor_method_falls_back_naming_it(ctx, monkeypatch, owner, member):
+    monkeypatch.delattr(owner, member)
+    executor, warnings = _made(ctx, monkeypatch)
+    assert type(executor) is SingleThreadedExecutor
+    assert len(warnings) == 1 and f'no SingleThreadedExecutor.{member}' in warnings[0]
+
+
+def test_missing_rcl_internals_fall_back_naming_them(ctx, monkeypatch):
+    monkeypatch.setattr(executor_module, 'TimeoutObject', None)
+    monkeypatch.delattr(executor_module._rclpy.WaitSet, 'clear_entities')
+    executor, warnings = _made(ctx, monkeypatch)
+    assert type(executor) is SingleThreadedExecutor
+    assert len(warnings) == 1
+    assert 'no rclpy.executors.TimeoutObject' in warnings[0]
+    assert 'no WaitSet.clear_entities' in warnings[0]
+
+
+def test_a_missing_attribute_of_a_made_executor_falls_back(ctx, monkeypatch):
+    init = SetpointExecutor.__init__
+
+    def without_tracker(self, **kwargs):
+        init(self, **kwargs)
+        del self._work_tracker
+    monkeypatch.setattr(SetpointExecutor, '__init__', without_tracker)
+    executor, warnings = _made(ctx, monkeypatch)
+    assert type(executor) is SingleThreadedExecutor
+    assert len(warnings) == 1 and 'no executor attribute _work_tracker' in warnings[0]

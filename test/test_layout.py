@@ -2,9 +2,10 @@
 The imports of the package run one way, down (doc/layout.md).
 
 cli on top (nothing imports it); the tools below it; the I/O (csv_io, rosbag_io) below
-them; the ROS-free core at the bottom; node beside the tools, on the core and its executor
-only.  rclpy is imported at module level by node and executor only (live_replay imports it
-when a replay starts); executor imports nothing of the package.  A
+them; the ROS-free core at the bottom; node (with node_main, node_parameters) beside the
+tools, on the core and its executor only.  rclpy is imported at module level by these and
+executor only (live_replay imports it when a replay starts); executor imports nothing of the
+package.  A
 module this test does not know (a new core module) counts as core.
 """
 from __future__ import annotations
@@ -20,9 +21,17 @@ PACKAGE = Path(__file__).resolve().parent.parent / 'rrrp_dynamics'
 LAYERS = {'csv_io': 1, 'rosbag_io': 1,
           'solve': 2, 'input_bags': 2, 'replay': 2, 'live_replay': 2, 'compare': 2,
           'plot': 2, 'demo': 2, 'node': 2, 'executor': 2,
+          'node_parameters': 2, 'node_main': 2,
           'cli': 3}
 SAME_LAYER = {'live_replay': {'replay'}, 'demo': {'input_bags', 'replay', 'live_replay', 'plot'},
-              'node': {'executor'}, 'rosbag_io': set(), 'csv_io': set()}
+              'node': {'executor', 'node_parameters', 'node_main'},
+              'node_main': {'node', 'node_parameters', 'executor'},
+              'rosbag_io': set(), 'csv_io': set()}
+#: Imports inside a function that re-export a name of a module importing this one (made on
+#: first use, so no circle at load): the circle check leaves these edges out, and
+#: test_lazy_reexports_load_in_either_order checks they work.
+LAZY_REEXPORTS = {'setpoints': {'counters', 'outcomes', 'stream', 'stream_trajectory'},
+                  'node': {'node_main'}}
 ROS_PACKAGES = {'rclpy', 'rcl_interfaces', 'std_msgs', 'geometry_msgs', 'sensor_msgs',
                 'diagnostic_msgs', 'builtin_interfaces', 'trajectory_msgs'}
 
@@ -66,7 +75,8 @@ def test_imports_run_down():
 
 
 def test_no_import_circle():
-    graph = {p.stem: imports(p)[0] for p in PACKAGE.glob('*.py')}
+    graph = {p.stem: imports(p)[0] - LAZY_REEXPORTS.get(p.stem, set())
+             for p in PACKAGE.glob('*.py')}
     done, path = set(), []
 
     def visit(module):
@@ -83,10 +93,10 @@ def test_no_import_circle():
         visit(module)
 
 
-def test_only_the_node_and_its_executor_import_ros_at_module_level():
+def test_only_the_node_modules_and_the_executor_import_ros_at_module_level():
     for path in PACKAGE.glob('*.py'):
         _, ros = imports(path)
-        assert path.stem in ('node', 'executor') or not ros, \
+        assert path.stem in ('node', 'node_main', 'node_parameters', 'executor') or not ros, \
             f'{path.name} imports {sorted(ros)}'
 
 
@@ -96,3 +106,16 @@ def test_the_package_and_the_offline_tools_load_no_ros():
     done = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
                           timeout=120, check=True)
     assert done.stdout.strip() == '[]', done.stdout
+
+
+def test_lazy_reexports_load_in_either_order():
+    """A re-exported name is the module's own, whichever of the two is imported first."""
+    for first, then, name in (('stream', 'setpoints', 'SetpointStream'),
+                              ('setpoints', 'stream', 'SetpointStream'),
+                              ('outcomes', 'setpoints', 'Computed'),
+                              ('setpoints', 'counters', 'StreamCounters')):
+        code = (f'import rrrp_dynamics.{first} as a, rrrp_dynamics.{then} as b; '
+                f'print(getattr(a, {name!r}) is getattr(b, {name!r}))')
+        done = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                              timeout=120, check=True)
+        assert done.stdout.strip() == 'True', (first, then, done.stderr)

@@ -1061,6 +1061,50 @@ def test_console_script_starts_answers_and_stops_cleanly(context, tmp_path, form
     assert 'Traceback' not in err, err
 
 
+#: A sitecustomize that makes the node see an rclpy of another major version.
+FAKE_RCLPY_8 = """import importlib.metadata as metadata
+_version = metadata.version
+
+
+def _fake(name):
+    return '8.0.0' if name == 'rclpy' else _version(name)
+
+
+metadata.version = _fake
+"""
+
+
+@pytest.mark.parametrize('how', ['fake_rclpy_8', 'forced'])
+def test_the_node_falls_back_to_rclpys_executor_with_one_warning(context, tmp_path, how):
+    """An rclpy the fast executor was not written for, or RRRP_EXECUTOR=rclpy: still works."""
+    namespace = f'/idn_fallback{next(_namespaces)}'
+    env = rh.subprocess_env(DOMAIN_ID)
+    env.pop('RRRP_EXECUTOR', None)
+    if how == 'fake_rclpy_8':
+        (tmp_path / 'sitecustomize.py').write_text(FAKE_RCLPY_8)
+        env['PYTHONPATH'] = os.pathsep.join(p for p in (str(tmp_path), env.get('PYTHONPATH'))
+                                            if p)
+        why = 'rclpy 8.0.0, not 7.x (Jazzy)'
+    else:
+        env['RRRP_EXECUTOR'] = 'rclpy'
+        why = 'RRRP_EXECUTOR=rclpy'
+    log = tmp_path / 'node.log'
+    with open(log, 'wb') as out:
+        proc = subprocess.Popen([rh.node_script(), '--ros-args', '-r', f'__ns:={namespace}'],
+                                stdout=out, stderr=subprocess.STDOUT, env=env)
+    try:
+        rh.wait_ready(proc, log)
+        efforts = _answers(context, namespace, proc)
+        assert_close(efforts.effort, [HOME_FORCE] * 6, tol=1e-5)
+    finally:
+        code, _ = _stop(proc, signal.SIGINT)
+    text = log.read_text()
+    warnings = [line for line in text.splitlines() if 'SingleThreadedExecutor' in line]
+    assert len(warnings) == 1, text
+    assert '[WARN]' in warnings[0] and warnings[0].endswith(why), warnings[0]
+    assert code == 0 and 'Traceback' not in text, text
+
+
 def _broken_model(tmp_path):
     data = default_model_dict()
     data['links']['L3']['inertia'] = [-8.8e-4, 8.8e-4, 3.0e-5]
@@ -1124,13 +1168,21 @@ def test_node_config_file_lists_every_parameter_with_its_default():
         assert value == default, (name, value, default)
 
 
-def test_launch_file_compiles():
+def test_launch_file_compiles_and_describes_the_node():
+    """
+    Check that the launch file compiles and, with launch_ros, describes the node.
+
+    Without launch_ros (not a ROS machine) the description is skipped, but in CI's ROS run
+    (RRRP_REQUIRE_ROS_TOOLS=1, .ci/ros-test) a missing launch_ros fails the test.
+    """
     source = (REPO / 'launch' / 'inverse_dynamics.launch.py').read_text()
     compile(source, 'inverse_dynamics.launch.py', 'exec')
     try:
         import launch_ros  # noqa: F401
     except ImportError:
-        return
+        if os.environ.get('RRRP_REQUIRE_ROS_TOOLS') == '1':
+            pytest.fail('no launch_ros, and RRRP_REQUIRE_ROS_TOOLS=1 (the ROS run needs it)')
+        pytest.skip('no launch_ros here (not a ROS machine): the description is not checked')
     import importlib.util
     spec = importlib.util.spec_from_file_location('idn_launch',
                                                   REPO / 'launch' / 'inverse_dynamics.launch.py')
