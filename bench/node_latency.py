@@ -202,7 +202,8 @@ def trajectory_message(base_frame, points, platform_joint='platform') -> bytes:
         (a.linear.x, a.linear.y, a.linear.z, a.angular.x, a.angular.y,
          a.angular.z) = accel[k].tolist()
         point.transforms, point.velocities, point.accelerations = [t], [v], [a]
-        point.time_from_start.nanosec = k * 1_000_000
+        # 1 ms apart: beyond 4.294 s the seconds carry (nanosec is a uint32 below 1 s)
+        point.time_from_start.sec, point.time_from_start.nanosec = divmod(k * 1_000_000, NS)
         msg.points.append(point)
     return bytearray(serialize_message(msg))
 
@@ -225,9 +226,13 @@ def run_sender(args) -> int:
               'accel': (AccelStamped, 'accel_setpoint'),
               'wrench': (WrenchStamped, 'external_wrench'),
               'pose': (PoseStamped, 'pose_setpoint'),
-              'setpoint': (MultiDOFJointTrajectory, 'setpoint')}
+              'setpoint': (MultiDOFJointTrajectory, 'setpoint'),
+              'plan': (MultiDOFJointTrajectory, 'setpoint')}
     used = {'four': ('twist', 'accel', 'wrench', 'pose'), 'setpoint': ('wrench', 'setpoint'),
-            'trajectory': ('setpoint',), 'under': ('wrench', 'setpoint')}[args.form]
+            'trajectory': ('setpoint',),
+            # a writer of its own for the trajectories: in the setpoints' keep-last history
+            # a large one would be overwritten by the next setpoints before it is delivered
+            'under': ('wrench', 'setpoint', 'plan')}[args.form]
     pubs = {key: node.create_publisher(topics[key][0], topics[key][1], qos) for key in used}
     deadline = time.monotonic() + STARTUP_TIMEOUT
     while min(p.get_subscription_count() for p in pubs.values()) < 1:
@@ -281,18 +286,18 @@ def run_sender(args) -> int:
         publish['setpoint'](data)
         return sent
 
-    def send_trajectory(k, s, rows):
+    def send_trajectory(k, s, rows, topic='setpoint'):
         STAMP.pack_into(trajectory, 4, *divmod(s, NS))
         data = bytes(trajectory)
         sent = monotonic_ns()
-        publish['setpoint'](data)
+        publish[topic](data)
         return sent
 
     def send_under(k, s, rows):
         sent = send_setpoint(k, s, rows)
         if under['phase'] == 1 and k % under['every'] == 0:
             under['stamp'].append(s)
-            under['sent'].append(send_trajectory(k, s, rows))
+            under['sent'].append(send_trajectory(k, s, rows, 'plan'))
         return sent
 
     send = {'four': send_four, 'setpoint': send_setpoint,

@@ -80,6 +80,37 @@ def _ms(ns) -> str:
     return '' if ns is None else format(ns / 1e6, '.4f')
 
 
+def counter_values(snapshot: dict, reject_reasons, trajectory_reasons, received,
+                   inputs) -> dict:
+    """
+    Return the node's counters of a StreamCounters.snapshot(), as /diagnostics names them.
+
+    computed, rejected, rejected.<reason> (every one of ``reject_reasons``, then any other
+    counted), received.<input>, malformed.<input>, trajectory_computed, trajectory_rejected,
+    trajectory_rejected.<reason> (every one of ``trajectory_reasons``).
+    """
+    rejected, trajectory_rejected = snapshot['rejected'], snapshot['trajectory_rejected']
+    reasons = tuple(reject_reasons) + tuple(r for r in rejected if r not in reject_reasons)
+    out = {'computed': snapshot['computed'], 'rejected': sum(rejected.values())}
+    out.update({f'rejected.{r}': rejected[r] for r in reasons})
+    out.update({f'received.{t}': snapshot['received'][t] for t in received})
+    out.update({f'malformed.{t}': snapshot['malformed'][t] for t in inputs})
+    out['trajectory_computed'] = snapshot['trajectories']
+    out['trajectory_rejected'] = sum(trajectory_rejected.values())
+    out.update({f'trajectory_rejected.{r}': trajectory_rejected[r] for r in trajectory_reasons})
+    return out
+
+
+def drive_summary(drive, max_motor_torque) -> str:
+    """Return the /diagnostics value ``drive``: off, or on with its ratio and torque bound."""
+    if drive is None:
+        return 'off'
+    bound = max_motor_torque
+    return (f'on: k = {drive.ratio:.6g} rad/m, motor currents '
+            f'{"on" if drive.torque_constant is not None else "off"}, '
+            f'max_motor_torque {"off" if bound is None else format(bound, "g") + " N·m"}')
+
+
 class DiagnosticsReport:
     """One report a period: what changed since the last one decides WARN."""
 

@@ -4,7 +4,7 @@ The node's executor: rclpy's SingleThreadedExecutor with one wait set kept betwe
 rclpy's executor rebuilds its wait set in Python for every wait: it gathers every entity of
 every node, filters them, enters each handle, sums NumberOfEntities, creates a new rcl wait
 set, adds every entity and then looks every entity up in the ready lists, in a generator
-(doc/performance.md: 150–300 µs of the node's CPU a setpoint, more than the core).
+(doc/performance.md: more of the node's CPU a setpoint than the core).
 SetpointExecutor gathers the entities once, when they change (``wake``, ``add_node``,
 ``remove_node``: rclpy's nodes call ``wake`` whenever they create or destroy one), keeps
 one rcl wait set of their size and, for each wait, only clears and refills it.  Ready

@@ -28,6 +28,10 @@ Topics (relative names: namespaces and remapping apply)::
 
 Inputs are subscribed raw and decoded from their CDR bytes (``cdr``); outputs are published
 pre-serialised: the same standard messages on the wire, without rclpy's conversions.
+Trajectories (N ≠ 1 points) are computed on a worker thread (``trajectory_worker``) so that
+single setpoints keep flowing; every count lives in the stream's ``counters``, the
+/diagnostics report is made by ``diagnostics`` (without ROS), the parameters are
+``node_parameters``'s, the console script ``node_main``'s.
 
 Rejection reasons, checked in this order (the first failing check names the reason):
 ``wrong_frame``, ``non_finite``, ``bad_quaternion`` of the pose; ``stamp_regression`` /
@@ -40,9 +44,9 @@ reasons (``ik_not_converged``, ``stroke_limit``, ``leg_singularity``, ``platform
 and zero or one velocity and acceleration); an undecodable message is
 ``malformed_message``.  See doc/node.md for the full contract.
 
-Beside the tools: imports rclpy, its executor (``executor``) and the core (``errors``,
-``model``, ``kinematics``, ``dynamics``, ``setpoints``, ``cdr``), never the command line or
-the bag tools.
+Beside the tools: imports rclpy, ``node_parameters`` and the core (``errors``, ``model``,
+``kinematics``, ``dynamics``, ``setpoints``, ``cdr``, ``diagnostics``, ``trajectory_worker``,
+``node_profile``), never the command line or the bag tools.
 """
 from __future__ import annotations
 
@@ -51,9 +55,7 @@ import time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import AccelStamped, PoseStamped, TwistStamped, WrenchStamped
 import numpy as np
-from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.event_handler import PublisherEventCallbacks
-from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
@@ -62,13 +64,13 @@ from trajectory_msgs.msg import JointTrajectory, MultiDOFJointTrajectory
 
 from . import cdr
 from . import kernel_cache
-from .diagnostics import DiagnosticsReport, NodeStats
+from .diagnostics import counter_values, DiagnosticsReport, drive_summary, NodeStats
 from .dynamics import InverseDynamics, warm_up
 from .errors import ModelError
 from .kinematics import ACTUATED_JOINT
 from .model import default_model, load_model, N_LEGS
-from .node_parameters import (parameter_exception_text, parameter_problem, PARAMETERS,
-                              StartupError)
+from .node_parameters import (declare_parameters, PARAMETERS,  # noqa: F401 (re-exported)
+                              StartupError, validate_parameters, warn_unknown_overrides)
 from .node_profile import stage_timing_hook
 from .setpoints import (ACTUATOR_NAMES, Computed, JOINT_STATE_NAMES, MOTOR_NAMES, NS,
                         SetpointStream, STREAM_REASONS, TRAJECTORY_REASONS, TrajectoryComputed,
@@ -119,7 +121,7 @@ class InverseDynamicsNode(Node):
             raise
 
     def _setup(self):
-        params = self._declare_parameters()
+        params = declare_parameters(self)
         self._base_frame = params['base_frame']
         self._platform_frame = params['platform_frame']
         if self._base_frame == self._platform_frame:
@@ -197,9 +199,9 @@ class InverseDynamicsNode(Node):
         self._worker = TrajectoryWorker(self._compute_trajectory, self._supersede_trajectory)
         self.create_timer(params['diagnostics_period'], self._publish_diagnostics)
 
-        self.add_on_set_parameters_callback(self._validate_parameters)
+        self.add_on_set_parameters_callback(validate_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
-        self._warn_unknown_overrides()
+        warn_unknown_overrides(self)
         if self._stream.exact and self._stream.missing_motion == 'zero':
             self.get_logger().warning("missing_motion 'zero' has no effect with sync_policy "
                                       "'exact' (which waits for pose, twist and accel)")
@@ -210,41 +212,6 @@ class InverseDynamicsNode(Node):
             f'drive {"on" if self._drive is not None else "off"}')
 
     # ----- parameters --------------------------------------------------------------------
-    def _declare_parameters(self) -> dict:
-        values = {}
-        for name, (default, ptype, read_only, description, extra) in PARAMETERS.items():
-            descriptor = ParameterDescriptor(name=name, type=ptype, description=description,
-                                             read_only=read_only, **extra)
-            try:
-                value = self.declare_parameter(name, default, descriptor).value
-            except ParameterException as err:
-                raise StartupError(f'parameter {name}: {parameter_exception_text(err)}'
-                                   ) from None
-            problem = parameter_problem(name, value)
-            if problem:
-                raise StartupError(f'parameter {name}: {problem}')
-            values[name] = value
-        return values
-
-    def _warn_unknown_overrides(self):
-        # A typo in a parameter file would otherwise pass silently.
-        overrides = getattr(self, '_parameter_overrides', {}) or {}
-        for name in sorted(n for n in overrides if not self.has_parameter(n)):
-            self.get_logger().warning(f'ignoring unknown parameter {name!r}')
-
-    def _validate_parameters(self, parameters) -> SetParametersResult:
-        for param in parameters:
-            if param.name not in PARAMETERS:
-                continue
-            try:
-                problem = parameter_problem(param.name, param.value)
-            except (TypeError, ValueError):
-                problem = f'wrong type {type(param.value).__name__}'
-            if problem:
-                return SetParametersResult(successful=False,
-                                           reason=f'parameter {param.name}: {problem}')
-        return SetParametersResult(successful=True)
-
     def _apply_parameters(self, parameters):
         for param in parameters:
             name, value = param.name, param.value
@@ -345,17 +312,8 @@ class InverseDynamicsNode(Node):
 
     @staticmethod
     def _counts(snapshot: dict) -> dict:
-        rejected, trajectory_rejected = snapshot['rejected'], snapshot['trajectory_rejected']
-        reasons = REJECT_REASONS + tuple(r for r in rejected if r not in REJECT_REASONS)
-        out = {'computed': snapshot['computed'], 'rejected': sum(rejected.values())}
-        out.update({f'rejected.{r}': rejected[r] for r in reasons})
-        out.update({f'received.{t}': snapshot['received'][t] for t in RECEIVED})
-        out.update({f'malformed.{t}': snapshot['malformed'][t] for t in INPUTS})
-        out['trajectory_computed'] = snapshot['trajectories']
-        out['trajectory_rejected'] = sum(trajectory_rejected.values())
-        out.update({f'trajectory_rejected.{r}': trajectory_rejected[r]
-                    for r in TRAJECTORY_REJECT_REASONS + WORKER_REASONS})
-        return out
+        return counter_values(snapshot, REJECT_REASONS, TRAJECTORY_REJECT_REASONS + WORKER_REASONS,
+                              RECEIVED, tuple(INPUTS))
 
     # ----- input callbacks: CDR bytes → the stream → outcomes ---------------------------------
     def _feed(self, method, decode, data, kind):
@@ -470,7 +428,7 @@ class InverseDynamicsNode(Node):
                               self.get_clock().now().nanoseconds)
 
     def _publish(self, stamp_ns, result, wrenches):
-        # An output without a subscriber is not written (≈ 12 µs of DDS each, doc/node.md).
+        # An output without a subscriber is not written (DDS would write it for nobody).
         forces, motion = result.actuator_forces, result.motion
         if self._pub_forces.get_subscription_count():
             message = self._forces_msg
@@ -518,7 +476,8 @@ class InverseDynamicsNode(Node):
             level, message, values = self._report.make(
                 counts, self._stats, now_ns=now.nanoseconds,
                 pending=self._stream.pending_setpoints, sync_policy=self._stream.sync_policy,
-                model=self._model_source, drive=self._drive_summary())
+                model=self._model_source,
+                drive=drive_summary(self._drive, self._dyn.max_motor_torque))
             status = DiagnosticStatus(
                 level=_LEVELS[level], message=message, hardware_id=self._model_source,
                 name=f'{self.get_fully_qualified_name().lstrip("/")}: inverse dynamics',
@@ -532,15 +491,6 @@ class InverseDynamicsNode(Node):
                                     throttle_duration_sec=5.0)
         if self._profile is not None:
             self._profile.timed('diagnostics', cpu)
-
-    def _drive_summary(self) -> str:
-        """/diagnostics value ``drive``: off, or on with its ratio and torque bound."""
-        if self._drive is None:
-            return 'off'
-        bound = self._dyn.max_motor_torque
-        return (f'on: k = {self._drive.ratio:.6g} rad/m, motor currents '
-                f'{"on" if self._drive.torque_constant is not None else "off"}, '
-                f'max_motor_torque {"off" if bound is None else format(bound, "g") + " N·m"}')
 
 
 def main(args=None) -> int:

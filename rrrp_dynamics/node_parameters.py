@@ -5,15 +5,17 @@ The node's parameters: their table (defaults, types, descriptions, ranges) and t
 lists the same, doc/node.md describes them); ``parameter_problem`` says what a range or
 type descriptor cannot (one of a list, finite, a frame id), at start-up and when set.
 
-Beside the node: imports rcl_interfaces (its descriptors) and the core's names of policies,
-formulations and solvers (``setpoints``, ``dynamics``).
+Beside the node: imports rcl_interfaces (its descriptors), rclpy's ParameterException and the
+core's names of policies, formulations and solvers (``setpoints``, ``dynamics``).
 """
 from __future__ import annotations
 
 import math
 import re
 
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterType
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                ParameterType, SetParametersResult)
+from rclpy.exceptions import ParameterException
 
 from .dynamics import FORMULATIONS, SOLVERS
 from .kinematics import SINGULARITY_CONDITION
@@ -156,3 +158,44 @@ def parameter_exception_text(err) -> str:
     if appended and appended.group(1) in text[:appended.start()]:
         return text[:appended.start()]
     return text
+
+
+# ----- on a node --------------------------------------------------------------------------
+def declare_parameters(node) -> dict:
+    """Declare every parameter on ``node``; return their values, or raise StartupError."""
+    values = {}
+    for name, (default, ptype, read_only, description, extra) in PARAMETERS.items():
+        descriptor = ParameterDescriptor(name=name, type=ptype, description=description,
+                                         read_only=read_only, **extra)
+        try:
+            value = node.declare_parameter(name, default, descriptor).value
+        except ParameterException as err:
+            raise StartupError(f'parameter {name}: {parameter_exception_text(err)}') from None
+        problem = parameter_problem(name, value)
+        if problem:
+            raise StartupError(f'parameter {name}: {problem}')
+        values[name] = value
+    return values
+
+
+def warn_unknown_overrides(node):
+    """Warn of every override (a parameter file's, -p) that names no parameter of ``node``."""
+    # A typo in a parameter file would otherwise pass silently.
+    overrides = getattr(node, '_parameter_overrides', {}) or {}
+    for name in sorted(n for n in overrides if not node.has_parameter(n)):
+        node.get_logger().warning(f'ignoring unknown parameter {name!r}')
+
+
+def validate_parameters(parameters) -> SetParametersResult:
+    """Check parameters being set (rclpy's on-set callback): the first problem refuses all."""
+    for param in parameters:
+        if param.name not in PARAMETERS:
+            continue
+        try:
+            problem = parameter_problem(param.name, param.value)
+        except (TypeError, ValueError):
+            problem = f'wrong type {type(param.value).__name__}'
+        if problem:
+            return SetParametersResult(successful=False,
+                                       reason=f'parameter {param.name}: {problem}')
+    return SetParametersResult(successful=True)

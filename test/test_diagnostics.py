@@ -3,7 +3,7 @@ The node's /diagnostics report, its counters and its trajectory worker, without 
 
 ``diagnostics.DiagnosticsReport`` turns counts and last values into a level, a message and
 KeyValue strings; ``counters.StreamCounters`` keeps every count, from two threads;
-``trajectory_worker.TrajectoryWorker`` computes one trajectory at a time, the newest next.
+``trajectory_worker.TrajectoryWorker`` computes one trajectory at a time, in order.
 """
 from __future__ import annotations
 
@@ -13,12 +13,13 @@ import threading
 import time
 
 import numpy as np
+import pytest
 from rrrp_dynamics.counters import StreamCounters
 from rrrp_dynamics.diagnostics import DiagnosticsReport, ERROR, NodeStats, OK, WARN
 from rrrp_dynamics.dynamics import InverseDynamics
 from rrrp_dynamics.model import default_model
 from rrrp_dynamics.setpoints import Computed
-from rrrp_dynamics.trajectory_worker import TrajectoryWorker
+from rrrp_dynamics.trajectory_worker import TrajectoryWorker, WAITING_LIMIT
 
 SEC = 1_000_000_000
 
@@ -137,7 +138,38 @@ def test_counters_from_two_threads_add_up():
 
 
 # ----- the trajectory worker ---------------------------------------------------------------
-def test_the_worker_runs_one_job_at_a_time_and_the_newest_waiting_one_next():
+def _until_idle(worker):
+    deadline = time.monotonic() + 30
+    while not worker.idle():
+        assert time.monotonic() < deadline, 'the worker did not finish'
+        time.sleep(0.01)
+
+
+def test_the_worker_runs_one_job_at_a_time_in_order():
+    release, started, done, running = threading.Event(), threading.Event(), [], []
+
+    def compute(job):
+        running.append(job)
+        assert len(running) - len(done) == 1          # never two at once
+        started.set()
+        if job == 0:
+            assert release.wait(30)
+        done.append(job)
+    worker = TrajectoryWorker(compute, lambda job: pytest.fail(f'{job} given up'))
+    try:
+        worker.submit(0)
+        assert started.wait(30)
+        for job in range(1, WAITING_LIMIT + 1):          # all wait: within the limit
+            worker.submit(job)
+        assert not worker.idle()
+        release.set()
+        _until_idle(worker)
+        assert done == list(range(WAITING_LIMIT + 1))
+    finally:
+        assert worker.stop()
+
+
+def test_beyond_the_limit_the_oldest_waiting_job_is_given_up():
     release, started, done, superseded = threading.Event(), threading.Event(), [], []
 
     def compute(job):
@@ -145,19 +177,16 @@ def test_the_worker_runs_one_job_at_a_time_and_the_newest_waiting_one_next():
         if job == 'first':
             assert release.wait(30)
         done.append(job)
-    worker = TrajectoryWorker(compute, superseded.append)
+    worker = TrajectoryWorker(compute, superseded.append, limit=2)
     try:
         worker.submit('first')
         assert started.wait(30)
-        worker.submit('second')          # waits: the first runs
-        worker.submit('third')           # replaces the second, which is given up
-        assert superseded == ['second'] and not worker.idle()
+        for job in ('second', 'third', 'fourth'):
+            worker.submit(job)
+        assert superseded == ['second']
         release.set()
-        deadline = time.monotonic() + 30
-        while not worker.idle():
-            assert time.monotonic() < deadline
-            time.sleep(0.01)
-        assert done == ['first', 'third']
+        _until_idle(worker)
+        assert done == ['first', 'third', 'fourth']
     finally:
         assert worker.stop()
 

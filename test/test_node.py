@@ -841,6 +841,30 @@ def test_a_trajectory_of_n_points_equals_n_single_setpoints(rig):
     assert values['trajectory_points_last'] == str(len(setpoints))
 
 
+def test_trajectories_are_answered_in_order_while_single_setpoints_flow(rig):
+    """Trajectories go to the worker one at a time, in order; setpoints are answered meanwhile."""
+    r = rig(publish_joint_wrenches=False)
+    setpoints = paper_setpoints(3)
+    stamps = [setpoints[0].stamp + k for k in range(3)]
+    for stamp in stamps:
+        r.probe.send_setpoint(setpoints[0], _trajectory_msg(setpoints, stamp=stamp))
+    for sp in setpoints[:10]:
+        r.probe.send_setpoint(sp)
+    r.probe.wait(lambda: len(r.probe.trajectories) == 3, 'three feedforward trajectories')
+    assert [rh.stamp_ns(m.header.stamp) for m in r.probe.trajectories] == stamps
+    first = _trajectory_arrays(r.probe.trajectories[0])['effort']
+    for out in r.probe.trajectories[1:]:          # each starts afresh: the same answer
+        assert_close(_trajectory_arrays(out)['effort'], first, tol=1e-9, what='f_4jz')
+    r.probe.wait(lambda: len(r.probe.efforts) == 10, 'the ten single setpoints answered')
+    assert [rh.stamp_ns(m.header.stamp) for m in r.probe.efforts] == [
+        sp.stamp for sp in setpoints[:10]]
+    _, _, values = r.probe.wait_diagnostics(
+        lambda lv, msg, vals: vals['trajectory_computed'] == '3' and vals['computed'] == '10',
+        'the trajectory and setpoint counters')
+    assert values['trajectory_rejected'] == '0' and values['rejected'] == '0'
+    assert r.node.trajectories_idle()
+
+
 def _bad_trajectory(kind, setpoints):
     msg = _trajectory_msg(setpoints)
     if kind == 'empty':
