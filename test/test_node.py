@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+import json
 import math
 import os
 from pathlib import Path
@@ -791,6 +792,23 @@ def test_setpoint_duplicate_stamp_with_sync_policy_exact(rig):
     r.probe.wait_counts(2, duplicate_stamp=1)
 
 
+def test_a_failing_diagnostics_report_is_counted_and_logged_never_fatal(rig, monkeypatch):
+    r = rig(diagnostics_period=0.05)
+    counters = r.node._stream.counters
+
+    def broken(*args, **kwargs):
+        raise RuntimeError('a broken report')
+    monkeypatch.setattr(r.node._report, 'make', broken)
+    wait_until(lambda: counters.report_errors >= 2, 'two failed diagnostics reports')
+    assert r.spinner.alive(), f'the executor died: {r.spinner.error!r}'
+    monkeypatch.undo()
+    seen = len(r.probe.diagnostics)
+    r.probe.wait(lambda: len(r.probe.diagnostics) > seen, 'a report after the failures')
+    sp = Setpoint(stamp=SEC)
+    r.probe.send(sp)
+    r.probe.wait_output(sp.stamp)
+
+
 # ----- trajectories: a setpoint message of N > 1 points ------------------------------------
 def _trajectory_msg(setpoints, stamp=None):
     """
@@ -1127,6 +1145,30 @@ def test_the_node_falls_back_to_rclpys_executor_with_one_warning(context, tmp_pa
     assert len(warnings) == 1, text
     assert '[WARN]' in warnings[0] and warnings[0].endswith(why), warnings[0]
     assert code == 0 and 'Traceback' not in text, text
+
+
+def test_the_stage_timing_hook_writes_the_nodes_stages_when_asked(context, tmp_path):
+    """RRRP_NODE_PROFILE=<file>: the node times its stages and writes them when it stops."""
+    namespace = f'/idn_profile{next(_namespaces)}'
+    out = tmp_path / 'stages.json'
+    env = {**rh.subprocess_env(DOMAIN_ID), 'RRRP_NODE_PROFILE': str(out)}
+    log = tmp_path / 'node.log'
+    with open(log, 'wb') as stream:
+        proc = subprocess.Popen([rh.node_script(), '--ros-args', '-r', f'__ns:={namespace}'],
+                                stdout=stream, stderr=subprocess.STDOUT, env=env)
+    try:
+        rh.wait_ready(proc, log)
+        _answers(context, namespace, proc)
+    finally:
+        code, _ = _stop(proc, signal.SIGINT)
+    assert code == 0, log.read_text()
+    stages = json.loads(out.read_text())
+    totals, calls = stages['totals_ns'], stages['calls']
+    assert stages['counters']['computed'] >= 1
+    assert calls['callbacks'] >= stages['counters']['computed']
+    assert all(totals[stage] > 0 for stage in ('decode', 'core', 'publish', 'callbacks'))
+    assert totals['callbacks'] >= totals['decode'] + totals['core'] + totals['publish']
+    assert stages['process_ns'] >= stages['main_ns'] >= totals['callbacks']
 
 
 def _broken_model(tmp_path):
