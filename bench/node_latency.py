@@ -199,83 +199,33 @@ def _set_timer_slack(ns=1):
 
 class Serialized:
     """
-    A message serialised once by rclpy, written in place before each raw publish.
+    An input message pre-serialised by the package's CDR templates (``cdr``).
 
-    A message serialised once by rclpy, whose stamp and float64 groups are then written in
-    place (struct.pack_into) before each raw publish: the sender spends no time in rclpy's
-    conversions.  Each group's offset is found from a distinct sentinel value set in it.
+    Its stamp and float64 groups are written in place before each raw publish: the sender
+    spends no time in rclpy's conversions.
     """
 
-    def __init__(self, msg, groups):
-        """Find the offsets of groups: name -> [(object, attribute)] of float64 fields."""
-        self.formats = {}
-        sentinels = {}
-        code = 0x40012345_00000000
-        for name, fields in groups.items():
-            values = []
-            for obj, attr in fields:
-                code += 0x1_0000_0001
-                value = struct.unpack('<d', struct.pack('<Q', code))[0]
-                setattr(obj, attr, value)
-                values.append(value)
-            sentinels[name] = values
-        from rclpy.serialization import serialize_message
-        self.data = bytearray(serialize_message(msg))
-        for name, values in sentinels.items():
-            packed = struct.pack(f'<{len(values)}d', *values)
-            offset = self.data.find(packed)
-            if offset < 0 or self.data.find(packed, offset + 1) >= 0:
-                raise RuntimeError(f'sentinel of {name} not found once')
-            self.formats[name] = (struct.Struct(f'<{len(values)}d'), offset)
+    def __init__(self, template):
+        self.template = template
 
     def write(self, name, values):
-        fmt, offset = self.formats[name]
-        fmt.pack_into(self.data, offset, *values)
+        self.template.arrays[name][:] = values
 
     def message(self, stamp_ns) -> bytes:
-        STAMP.pack_into(self.data, 4, *divmod(stamp_ns, NS))
-        return bytes(self.data)
-
-
-STAMP = struct.Struct('<iI')
-
-
-def _fields(obj, *names):
-    return [(obj, name) for name in names]
+        return self.template.serialized(stamp_ns)
 
 
 def input_messages(base_frame, platform_joint='platform'):
     """Return serialized templates: pose, twist, accel, wrench and setpoint."""
-    from geometry_msgs.msg import (AccelStamped, PoseStamped, Transform, Twist, TwistStamped,
-                                   WrenchStamped)
-    from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
-    xyz, xyzw = ('x', 'y', 'z'), ('x', 'y', 'z', 'w')
-    out = {}
-    pose = PoseStamped()
-    pose.header.frame_id = base_frame
-    out['pose'] = Serialized(pose, {'values': _fields(pose.pose.position, *xyz)
-                                    + _fields(pose.pose.orientation, *xyzw)})
-    for name, msg_type, field, first, second in (
-            ('twist', TwistStamped, 'twist', 'linear', 'angular'),
-            ('accel', AccelStamped, 'accel', 'linear', 'angular'),
-            ('wrench', WrenchStamped, 'wrench', 'force', 'torque')):
-        msg = msg_type()
-        msg.header.frame_id = base_frame
-        body = getattr(msg, field)
-        out[name] = Serialized(msg, {'values': _fields(getattr(body, first), *xyz)
-                                     + _fields(getattr(body, second), *xyz)})
-    msg = MultiDOFJointTrajectory()
-    msg.header.frame_id = base_frame
-    msg.joint_names = [platform_joint]
-    point = MultiDOFJointTrajectoryPoint()
-    point.transforms, point.velocities, point.accelerations = [Transform()], [Twist()], [Twist()]
-    msg.points = [point]
-    t, v, a = point.transforms[0], point.velocities[0], point.accelerations[0]
-    out['setpoint'] = Serialized(msg, {
-        'pose': _fields(t.translation, *xyz) + _fields(t.rotation, *xyzw),
-        'twist': _fields(v.linear, *xyz) + _fields(v.angular, *xyz),
-        'accel': _fields(a.linear, *xyz) + _fields(a.angular, *xyz)})
+    from rrrp_dynamics import cdr
+    out = {'pose': Serialized(cdr.stamped(base_frame, 7))}
+    for name in ('twist', 'accel', 'wrench'):
+        out[name] = Serialized(cdr.stamped(base_frame, 6))
+    out['setpoint'] = Serialized(cdr.one_point_setpoint(base_frame, [platform_joint]))
     return out
+
+
+STAMP = struct.Struct('<iI')
 
 
 def trajectory_message(base_frame, points, platform_joint='platform') -> bytes:

@@ -1,9 +1,9 @@
 """
-CDR bytes of the node's messages: decoders for its raw subscriptions, pre-serialised outputs.
+The one wire path: CDR bytes of the node's messages decoded, and the templates re-exported.
 
-The node subscribes its inputs raw (``raw=True``: the serialised bytes, no rclpy message) and
-publishes its outputs as bytes (``Publisher.publish`` sends ``bytes`` as they are).  Both
-are plain CDR (XCDR1) little endian, as rmw_fastrtps writes it:
+The node subscribes its inputs raw (``raw=True``: the serialised bytes, no rclpy message),
+and the offline replay reads the same bytes from a bag; both decode them with ``decode``.
+The fast decoders here take plain CDR (XCDR1) little endian, as rmw_fastrtps writes it:
 
 - a 4-byte encapsulation header: 0x00 0x01 (CDR_LE) and two option bytes;
 - the fields in declaration order, each primitive aligned to its size (float64 to 8)
@@ -13,24 +13,32 @@ are plain CDR (XCDR1) little endian, as rmw_fastrtps writes it:
 
 Decoding reads a string the way rclpy does (a final NUL dropped, the text cut at the first
 NUL, UTF-8 with replacement characters), so a decoded message equals rclpy's deserialisation
-of it; a buffer that is not a well-formed message (truncated, another encapsulation, a count
-beyond its end) raises ``CdrError``.  Trailing bytes are ignored, as rclpy does.
+of it; a buffer that is not a well-formed message (truncated, a count beyond its end)
+raises ``CdrError``.  Trailing bytes are ignored, as rclpy does.  Any other encapsulation
+(big endian, XCDR2, parameter lists) goes to the caller's ``fallback``
+(``cdr_fallback.Fallback``: the public deserialiser, then the message read by attribute);
+without one, or an encapsulation id that is none of CDR's, it is a CdrError.
 
-Encoded messages are the bytes rclpy publishes for the same message (test/test_cdr.py takes
-them off the wire), except that the alignment padding is zero here: rclpy leaves whatever was
-in its buffer there.  (``serialize_message`` can differ from the wire: for a JointState with
-an empty ``effort`` it returns 4 bytes more, the alignment of the empty float64[].)
+Outputs are written from the templates of ``cdr_templates`` (re-exported here): the bytes
+rclpy publishes for the same message (test/test_cdr.py takes them off the wire), except
+that the alignment padding is zero here: rclpy leaves whatever was in its buffer there.
+(``serialize_message`` can differ from the wire: for a JointState with an empty ``effort``
+it returns 4 bytes more, the alignment of the empty float64[].)
+
+Core (no ROS): imports ``contract`` and ``cdr_templates``.
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
 import struct
 
 import numpy as np
 
-from .setpoints import Input, MultiDOFInput, NS
+from .cdr_templates import (ENCAPSULATION, float64_multi_array,  # noqa: F401 — the templates
+                            joint_state, JointTrajectoryMessage, one_point_setpoint, stamped,
+                            WrenchStampedMessages)
+from .contract import NS
 
-#: CDR_LE, no options.
-ENCAPSULATION = b'\x00\x01\x00\x00'
 _U32 = struct.Struct('<I')
 _STAMP = struct.Struct('<iI')
 _HEADER = struct.Struct('<iII')          # header.stamp.sec, .nanosec, frame_id length
@@ -71,10 +79,63 @@ _ONE_COUNTS = np.ones((1, 3), np.int64)
 _ONE_COUNTS.flags.writeable = False
 
 
+@dataclass(frozen=True)
+class Input:
+    """One stamped input message as plain values."""
+
+    stamp: int            # header.stamp (ns)
+    frame_id: str
+    values: tuple         # pose: (px, py, pz, qx, qy, qz, qw); twist/accel/wrench: 6 numbers
+
+
+@dataclass(frozen=True, eq=False)
+class MultiDOFInput:
+    """A trajectory_msgs/MultiDOFJointTrajectory as arrays (the points' lists concatenated)."""
+
+    stamp: int                 # header.stamp (ns)
+    frame_id: str
+    joint_names: tuple
+    counts: np.ndarray         # (N, 3) int: transforms, velocities, accelerations of each point
+    transforms: np.ndarray     # (Σ, 7) translation x, y, z, rotation x, y, z, w
+    velocities: np.ndarray     # (Σ, 6) linear, angular
+    accelerations: np.ndarray  # (Σ, 6) linear, angular
+    times: np.ndarray          # (N, 2) int: time_from_start sec, nanosec
+
+
 class CdrError(ValueError):
     """A buffer that is not a well-formed message of the expected type."""
 
     reason = 'malformed_message'
+
+
+#: Encapsulation ids (RTPS 2.5 §10.5) that are CDR but not this module's CDR_LE (0x0001):
+#: CDR_BE, PL_CDR_BE/LE, CDR2_BE/LE, D_CDR2_BE/LE, PL_CDR2_BE/LE.  They go to the fallback.
+OTHER_ENCAPSULATIONS = {0x00: 'CDR_BE', 0x02: 'PL_CDR_BE', 0x03: 'PL_CDR_LE',
+                        0x06: 'CDR2_BE', 0x07: 'CDR2_LE', 0x08: 'D_CDR2_BE',
+                        0x09: 'D_CDR2_LE', 0x0a: 'PL_CDR2_BE', 0x0b: 'PL_CDR2_LE'}
+
+
+def decode(kind: str, buf, fallback=None):
+    """
+    Decode the raw input message of ``kind`` (a key of contract.INPUTS): Input/MultiDOFInput.
+
+    The one choice between the fast decoders and the public path, for the node and the
+    offline replay alike.  Plain little-endian CDR is decoded here (a malformed buffer is a
+    CdrError).  Another CDR encapsulation goes to ``fallback(kind, buf)`` (a
+    ``cdr_fallback.Fallback``: the public deserialiser, warning once); whatever it cannot
+    read is a CdrError too, as is a buffer that is not CDR at all.
+    """
+    if len(buf) >= 4 and buf[0] == 0:
+        if buf[1] == 1:
+            return DECODERS[kind](buf)
+        name = OTHER_ENCAPSULATIONS.get(buf[1])
+        if name is not None and fallback is not None:
+            try:
+                return fallback(kind, buf, name)
+            except Exception as err:   # noqa: BLE001 — whatever the deserialiser raises
+                raise CdrError(f'{name} message not readable: {err}') from None
+    raise CdrError(f'not little-endian plain CDR (encapsulation {bytes(buf[:4]).hex()}, '
+                   'expected 0001....)' + ('' if fallback is None else ', nor another CDR'))
 
 
 def _align(offset: int, size: int) -> int:
@@ -217,166 +278,6 @@ def _regular_run(buf, offset: int, most: int):
     return view[:fit if regular.all() else int(np.argmin(regular))]
 
 
-# ----- encoding --------------------------------------------------------------------------
-class _Writer:
-    """Builds one message's bytes (zero padding) and notes where its fields are."""
-
-    def __init__(self):
-        self.data = bytearray(ENCAPSULATION)
-        self.fields = {}
-
-    def _align(self, size):
-        self.data += bytes(_align(len(self.data), size) - len(self.data))
-
-    def u32(self, value):
-        self._align(4)
-        self.data += _U32.pack(value)
-
-    def string(self, text):
-        raw = text.encode() + b'\0'
-        self.u32(len(raw))
-        self.data += raw
-
-    def header(self, frame_id):
-        self._align(4)
-        self.fields['stamp'] = len(self.data)
-        self.data += bytes(8)
-        self.string(frame_id)
-
-    def strings(self, texts):
-        self.u32(len(texts))
-        for text in texts:
-            self.string(text)
-
-    def fixed_doubles(self, name, count):
-        """``count`` float64 fields (zeros), noted as ``name``."""
-        self._align(8)
-        self.fields[name] = (len(self.data), count)
-        self.data += bytes(8 * count)
-
-    def doubles(self, name, count):
-        """Add a float64[] of ``count`` zeros, noted as ``name``."""
-        self.u32(count)
-        if count:
-            self._align(8)
-        self.fields[name] = (len(self.data), count)
-        self.data += bytes(8 * count)
-
-
-class _Template:
-    """Pre-serialised message: float64 fields written in place, then ``serialized()``."""
-
-    def __init__(self, writer: _Writer):
-        self._data = writer.data
-        self._stamp = writer.fields.get('stamp')
-        self.arrays = {name: np.frombuffer(self._data, '<f8', field[1], field[0])
-                       for name, field in writer.fields.items() if name != 'stamp'}
-
-    def serialized(self, stamp_ns: int | None = None) -> bytes:
-        if stamp_ns is not None:
-            _STAMP.pack_into(self._data, self._stamp, *divmod(stamp_ns, NS))
-        return bytes(self._data)
-
-
-def float64_multi_array(label: str, size: int) -> _Template:
-    """std_msgs/Float64MultiArray: one dimension (label, size, stride = size), ``data``."""
-    writer = _Writer()
-    writer.u32(1)                                # layout.dim
-    writer.string(label)
-    writer.u32(size)
-    writer.u32(size)
-    writer.u32(0)                                # layout.data_offset
-    writer.doubles('data', size)
-    return _Template(writer)
-
-
-def joint_state(names, effort: bool = True) -> _Template:
-    """sensor_msgs/JointState, frame_id '': ``position``, ``velocity`` (and ``effort``)."""
-    writer = _Writer()
-    writer.header('')
-    writer.strings(names)
-    writer.doubles('position', len(names))
-    writer.doubles('velocity', len(names))
-    writer.doubles('effort', len(names) if effort else 0)
-    return _Template(writer)
-
-
-class WrenchStampedMessages:
-    """
-    The node's joint wrenches: WrenchStamped of several frames, one stamp.
-
-    geometry_msgs/WrenchStamped of several frames (frame ids of one length), one stamp:
-    the node's 30 joint wrenches, written as one array of rows.
-
-    Publishing the 30 took 680–775 µs a setpoint as messages, 325–360 µs as bytes (a
-    subscriber on every topic, this project's machine).
-    """
-
-    def __init__(self, frame_ids):
-        heads = []
-        for frame in frame_ids:
-            writer = _Writer()
-            writer.header(frame)
-            writer.fixed_doubles('wrench', 6)
-            heads.append(bytes(writer.data[:writer.fields['wrench'][0]]))
-        if len({len(head) for head in heads}) != 1:
-            raise ValueError('WrenchStampedMessages needs frame ids of one length')
-        layout = np.dtype([('encapsulation', 'V4'), ('sec', '<i4'), ('nanosec', '<u4'),
-                           ('frame_id', f'V{len(heads[0]) - 12}'), ('wrench', '<f8', (6,))])
-        self._rows = np.frombuffer(b''.join(head + bytes(48) for head in heads), layout).copy()
-
-    def serialized(self, stamp_ns: int, wrenches) -> list:
-        """
-        Return one message per frame.
-
-        One message per frame: header.stamp = stamp_ns, wrench = row k of ``wrenches``
-        (n, 6): force x, y, z, torque x, y, z.
-        """
-        rows = self._rows
-        rows['sec'], rows['nanosec'] = divmod(stamp_ns, NS)
-        rows['wrench'] = wrenches
-        data, size = rows.tobytes(), rows.itemsize
-        return [data[k:k + size] for k in range(0, len(data), size)]
-
-
-_TRAJECTORY_POINT = np.dtype([
-    ('positions_count', '<u4'), ('pad0', 'V4'), ('positions', '<f8', 6),
-    ('velocities_count', '<u4'), ('pad1', 'V4'), ('velocities', '<f8', 6),
-    ('accelerations_count', '<u4'), ('pad2', 'V4'), ('accelerations', '<f8', 6),
-    ('effort_count', '<u4'), ('pad3', 'V4'), ('effort', '<f8', 6),
-    ('sec', '<i4'), ('nanosec', '<u4')])
-
-
-class JointTrajectoryMessage:
-    """
-    A trajectory_msgs/JointTrajectory of six joints, written from arrays.
-
-    trajectory_msgs/JointTrajectory of six joints, frame_id '': every point has positions,
-    velocities, accelerations and effort of the six, and time_from_start.
-    """
-
-    def __init__(self, joint_names):
-        if len(joint_names) != 6:
-            raise ValueError('JointTrajectoryMessage is laid out for six joints')
-        writer = _Writer()
-        writer.header('')
-        writer.strings(joint_names)
-        writer._align(4)
-        self._head = writer.data
-        self._stamp = writer.fields['stamp']
-        if (len(self._head) + 4 - 4) % 8:       # the points must start 8-aligned
-            raise ValueError('joint names that misalign the points')
-
-    def serialized(self, stamp_ns: int, positions, velocities, accelerations, effort,
-                   times) -> bytes:
-        """Points k = 0…N−1 from rows k of the (N, 6) arrays, times (N, 2): sec, nanosec."""
-        count = len(times)
-        head = self._head
-        _STAMP.pack_into(head, self._stamp, *divmod(stamp_ns, NS))
-        points = np.zeros(count, _TRAJECTORY_POINT)
-        for name, values in (('positions', positions), ('velocities', velocities),
-                             ('accelerations', accelerations), ('effort', effort)):
-            points[name + '_count'] = 6
-            points[name] = values
-        points['sec'], points['nanosec'] = times[:, 0], times[:, 1]
-        return bytes(head) + _U32.pack(count) + points.tobytes()
+#: The fast decoder of each input kind (contract.INPUTS).
+DECODERS = {'pose': pose_stamped, 'twist': twist_stamped, 'accel': accel_stamped,
+            'wrench': wrench_stamped, 'setpoint': multi_dof_joint_trajectory}

@@ -5,7 +5,7 @@ The main job: the paper's condition-3 trajectory through the live node.
 
 Starts ``inverse_dynamics_node`` (default model, ``sync_policy:=exact``) as a subprocess,
 waits for the ready line in its log (a first start after an install compiles the core
-kernels, 20–35 s here: its log lines are echoed meanwhile, ``demo: node: …``), writes
+kernels: its log lines are echoed meanwhile, ``demo: node: …``), writes
 the condition-3 setpoints into DIR/input_bag (the four topics, or with ``--format
 setpoint`` the one-message ``setpoint`` form), replays them live in lockstep and records the
 node's outputs into DIR/output_bag, then writes DIR/forces.csv (t,f1..f6) and DIR/forces.png,
@@ -18,8 +18,8 @@ that dies before it is ready is reported at once with its exit code and the end 
 DDS stays on this machine (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST); the domain is the
 environment's ROS_DOMAIN_ID.  Earlier results in DIR are replaced.
 
-A tool below ``cli``: imports the bag tools (``input_bags``, ``replay``, ``live_replay``),
-``plot`` and the I/O and core below them; rclpy only through ``live_replay``.
+A tool below ``cli``: imports the bag tools (``input_bags``, ``replay``, ``live_replay``,
+``readiness``), ``plot`` and the I/O and core below them; rclpy only through ``live_replay``.
 """
 from __future__ import annotations
 
@@ -36,8 +36,9 @@ from . import plot
 from .csv_io import write_forces_csv
 from .dynamics import InverseDynamics
 from .input_bags import paper_custom_data, paper_setpoints
-from .live_replay import (check_domain_id, exit_status, last_lines, NodeStartError,
-                          quote_tail, READY_TIMEOUT, replay_live, wait_for_ready_line)
+from .live_replay import check_domain_id, replay_live
+from .readiness import (exit_status, last_lines, NodeStartError, quote_tail, READY_TIMEOUT,
+                        wait_for_ready_line)
 from .replay import replay_offline
 from .rosbag_io import BagError, make_bag, read_forces, STAMP_EPOCH_NS, time_of_stamp
 

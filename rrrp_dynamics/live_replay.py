@@ -2,30 +2,28 @@
 Live replay: send a bag's inputs to a running node and record its outputs (rclpy).
 
 The only rclpy user among the tools; rclpy and the ROS message packages are imported when a
-replay starts (``LiveLink``), so importing this module needs no ROS.  Imports ``rosbag_io``
-and ``replay`` (``ReplaySummary``).
-
-Also the wait for a started node's own readiness (``wait_for_ready_line``): the demo and the
-tests that start the node as a process follow its log until it says ``ready`` before they
-wait for DDS discovery, since a first start after an install compiles the core kernels
-for 20–35 s here.
+replay starts (``LiveLink``), so importing this module needs no ROS.  The bag's raw inputs
+are sent as they are (their stamps and point counts read by ``replay.decode``, the node's
+decoder) and the node's outputs recorded as they come off the wire.  Imports ``contract``,
+``rosbag_io``, ``replay`` (``ReplaySummary``, ``decode``) and ``readiness`` (whose wait for
+a started node's ready line it re-exports for the demo, tests and benches).
 """
 from __future__ import annotations
 
 from collections import Counter, defaultdict, deque
-from collections.abc import Callable
 import os
 from pathlib import Path
-import select
-import signal
 import sys
 import threading
 import time
-from typing import IO
 
 import numpy as np
 
-from .replay import ReplaySummary
+from .cdr import CdrError
+from .contract import DIAGNOSTICS
+from .readiness import (exit_status, last_lines, NodeStartError,  # noqa: F401 — re-exported
+                        quote_tail, READY_MARK, READY_TIMEOUT, TAIL_LINES, wait_for_ready_line)
+from .replay import decode, ReplaySummary
 from .rosbag_io import (ALL_INPUT_TOPICS, bag_topics, BagError, BagWriter, deserialize,
                         EFFORTS_TOPIC, FORCES_TOPIC, input_groups, MOTOR_CURRENTS_TOPIC,
                         OUTPUT_TOPICS, POSE_TOPIC, recorded_gravity, SETPOINT_TOPICS,
@@ -40,26 +38,12 @@ UNRECORDED = {MOTOR_CURRENTS_TOPIC}
 DISCOVERY_SETTLE = 0.5
 #: How long (s) to wait for the node's first /diagnostics report (its counters).
 DIAGNOSTICS_WAIT = 2.0
-DIAGNOSTICS_TOPIC = '/diagnostics'
+DIAGNOSTICS_TOPIC = DIAGNOSTICS.name
 #: Lockstep: once the node has handled a pose, its outputs arrive within this (s), or it
 #: gave none (a reject; late outputs are still recorded and counted).
 OUTPUT_GRACE = 0.5
 #: The largest ROS_DOMAIN_ID that DDS maps to valid ports.
 MAX_DOMAIN_ID = 232
-#: The node logs exactly one line with this, when it is ready (rclpy's console format
-#: ``[INFO] [stamp] [inverse_dynamics_node]: ready: model …``); no other line says ready.
-READY_MARK = ']: ready:'
-#: How long (s) a started node may take to log its ready line: a first start after an
-#: install compiles the core kernels (20–35 s here; a slow machine takes longer).
-READY_TIMEOUT = 600.0
-#: Lines of a node's log quoted in an error about it.
-TAIL_LINES = 20
-#: How often (s) a wait for the ready line looks at the log and at the process.
-READY_POLL = 0.05
-#: After a process exited, how long (s) its pipe may stay silent before the wait stops
-#: reading it, and how long it reads at most (a child of it may hold the pipe open).
-PIPE_DRAIN_SILENCE = 0.5
-PIPE_DRAIN_LIMIT = 5.0
 
 
 class LiveLink:
@@ -323,184 +307,13 @@ def check_domain_id():
         raise BagError(f'ROS_DOMAIN_ID must be an integer 0…{MAX_DOMAIN_ID}, got {text!r}')
 
 
-class NodeStartError(BagError):
-    """A started node exited, or did not log its ready line in time (the message says)."""
-
-
-def exit_status(code: int) -> str:
-    """Describe a process's exit code: ``exit code 3``, ``exit code -9 (SIGKILL)``."""
-    if code < 0:
-        try:
-            return f'exit code {code} ({signal.Signals(-code).name})'
-        except ValueError:
-            pass
-    return f'exit code {code}'
-
-
-def quote_tail(where: str, lines) -> str:
-    """Return '; last lines of WHERE:' and the lines, for an error message about a node."""
-    lines = [line for line in lines if line.strip()]
-    if not lines:
-        return f'; {where} is empty'
-    return f'; last lines of {where}:\n' + '\n'.join(lines)
-
-
-def last_lines(path: Path, count: int = TAIL_LINES) -> list[str]:
-    """Return the last ``count`` lines of a log file (none when it cannot be read)."""
+def _setpoint(topic: str, raw):
+    """Return the decoded setpoint of a pose or one-point setpoint message; None: not one."""
     try:
-        return path.read_text(encoding='utf-8', errors='replace').splitlines()[-count:]
-    except OSError:
-        return []
-
-
-def _decode(raw: bytes) -> str:
-    return raw.decode('utf-8', errors='replace').rstrip('\r\n')
-
-
-class _FileLines:
-    """
-    The lines of a log file as it grows (``tail -f``), from its start.
-
-    The file need not exist yet.  Reading ahead is harmless here (the file keeps what was
-    read), so it is read in chunks.
-    """
-
-    def __init__(self, path: Path):
-        self.where, self.path = str(path), path
-        self.fd, self.partial = None, b''
-
-    def _read(self) -> bytes:
-        if self.fd is None:
-            try:
-                self.fd = os.open(self.path, os.O_RDONLY)
-            except FileNotFoundError:
-                return b''
-        return os.read(self.fd, 1 << 16)
-
-    def poll(self, wait: float) -> list[str]:
-        """Return the complete lines written since the last call (waits ``wait`` if none)."""
-        chunk = self._read()
-        if not chunk:
-            time.sleep(wait)
-            return []
-        *lines, self.partial = (self.partial + chunk).split(b'\n')
-        return [_decode(line) for line in lines]
-
-    def rest(self) -> list[str]:
-        """Return every line left, the unfinished last one too (the writer has exited)."""
-        lines = []
-        while chunk := self._read():
-            *complete, self.partial = (self.partial + chunk).split(b'\n')
-            lines += [_decode(line) for line in complete]
-        if self.partial:
-            lines.append(_decode(self.partial))
-            self.partial = b''
-        return lines
-
-    def close(self):
-        if self.fd is not None:
-            os.close(self.fd)
-            self.fd = None
-
-
-class _PipeLines:
-    """
-    The lines of a pipe (a process's stdout or stderr), one at a time.
-
-    Read byte by byte from its file descriptor and never past the line asked for: what
-    follows the ready line stays in the pipe for the caller (``communicate()``, a read of
-    the file object).  The file object must not have been read from before (its buffer
-    would hold lines this never sees).
-    """
-
-    def __init__(self, stream: IO):
-        self.where, self.fd = 'its output', stream.fileno()
-        self.partial, self.eof = b'', False
-
-    def _line(self, wait: float) -> str | None:
-        """Return the next complete line if it comes within ``wait`` (None: not yet)."""
-        while not self.eof and select.select([self.fd], [], [], wait)[0]:
-            byte = os.read(self.fd, 1)
-            if not byte:
-                self.eof = True
-                break
-            if byte == b'\n':
-                line, self.partial = _decode(self.partial), b''
-                return line
-            self.partial += byte
-            wait = 0.0
-        return None
-
-    def poll(self, wait: float) -> list[str]:
-        """Return the next line if one is complete within ``wait`` (at EOF: waits, none)."""
-        if self.eof:
-            time.sleep(wait)
-            return []
-        line = self._line(wait)
-        return [] if line is None else [line]
-
-    def rest(self) -> list[str]:
-        """Return the lines left (the process has exited), the unfinished last one too."""
-        lines, deadline = [], time.monotonic() + PIPE_DRAIN_LIMIT
-        while (time.monotonic() < deadline
-               and (line := self._line(PIPE_DRAIN_SILENCE)) is not None):
-            lines.append(line)
-        if self.partial:
-            lines.append(_decode(self.partial))
-            self.partial = b''
-        return lines
-
-    def close(self):
-        pass                    # the pipe is the caller's
-
-
-def wait_for_ready_line(output: Path | IO, process, timeout: float = READY_TIMEOUT,
-                        echo: Callable[[str], None] | None = None,
-                        progress: Callable[[float], None] | None = None,
-                        progress_every: float = 10.0) -> float:
-    """
-    Wait until a started node logs its ready line; return the seconds waited.
-
-    ``output`` is where the node's log goes: a file (a path; followed as it grows) or the
-    pipe of its stdout or stderr (a file object; read no further than the ready line).
-    ``process`` is its ``subprocess.Popen`` (anything with ``poll()`` and ``returncode``).
-    ``echo(line)`` (optional) gets each line read, the ready line last; ``progress(s)``
-    (optional) is called every ``progress_every`` s of waiting.
-
-    Raises NodeStartError at once when the process exits before its ready line (its exit
-    code and the last lines of its log), and after ``timeout`` s without it (what was
-    waited for and the last lines).  The wait is for the node's own readiness only: DDS
-    discovery of its topics comes after (``LiveLink.wait_ready``).
-    """
-    lines = _FileLines(Path(output)) if isinstance(output, (str, Path)) else _PipeLines(output)
-    tail = deque(maxlen=TAIL_LINES)
-    start = time.monotonic()
-    deadline, next_progress = start + timeout, start + progress_every
-    try:
-        while True:
-            # Polled before reading: once it has exited, what is read is all it wrote.
-            exited = process.poll() is not None
-            for line in lines.rest() if exited else lines.poll(READY_POLL):
-                tail.append(line)
-                if echo is not None:
-                    echo(line)
-                if READY_MARK in line:
-                    return time.monotonic() - start
-            now = time.monotonic()
-            if exited:
-                raise NodeStartError(
-                    f'the inverse-dynamics node exited ({exit_status(process.returncode)}) '
-                    f'before it logged its ready line{quote_tail(lines.where, tail)}')
-            if now >= deadline:
-                unfinished = [_decode(lines.partial)] if lines.partial else []
-                raise NodeStartError(
-                    f'the node did not log its ready line ("...{READY_MARK} ...") within '
-                    f'{timeout:g} s{quote_tail(lines.where, [*tail, *unfinished])}')
-            if progress is not None and now >= next_progress:
-                progress(now - start)
-                next_progress += progress_every
-    finally:
-        lines.close()
+        item = decode(topic, raw)
+    except CdrError:
+        return None               # sent all the same: the node counts it as malformed
+    return item if topic == POSE_TOPIC or len(item.counts) == 1 else None
 
 
 def replay_live(in_bag: Path, out_bag: Path, *, rate_scale: float | None = None,
@@ -540,18 +353,17 @@ def replay_live(in_bag: Path, out_bag: Path, *, rate_scale: float | None = None,
                         time.sleep(delay)
                     link.check(node_alive)
                     link.drain(writer)
-                poses = [(topic, raw, deserialize(raw, ALL_INPUT_TOPICS[topic]))
+                poses = [(topic, raw, _setpoint(topic, raw))
                          for topic, raw in group if topic in SETPOINT_TOPICS]
-                poses = [(topic, raw, msg) for topic, raw, msg in poses
-                         if topic == POSE_TOPIC or len(msg.points) == 1]   # setpoints
+                poses = [(topic, raw, item) for topic, raw, item in poses if item is not None]
                 for topic, raw in group:
                     if all(raw is not pose for _, pose, _ in poses):
                         link.publish(topic, raw)
                 if poses and len(group) > len(poses):
                     link.barrier(timeout)
                 stamps = []
-                for topic, raw, msg in poses:
-                    stamps.append(stamp_of_header(msg.header))
+                for topic, raw, item in poses:
+                    stamps.append(item.stamp)
                     sent[stamps[-1]] = time.perf_counter()
                     link.publish(topic, raw)
                 summary.inputs += len(stamps)

@@ -65,6 +65,7 @@ from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
 from rclpy.utilities import remove_ros_args
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
@@ -72,36 +73,37 @@ from trajectory_msgs.msg import JointTrajectory, MultiDOFJointTrajectory
 
 from . import cdr
 from . import kernel_cache
+from .cdr_fallback import Fallback
+from .contract import (ACTUATOR_NAMES, CORE_REASONS, DEFAULT_INPUT_TIMEOUT,  # noqa: F401
+                       DEFAULT_MAX_TRAJECTORY_POINTS, INPUTS as INPUT_TOPICS, JOINT_STATE_NAMES,
+                       MISSING_MOTION_POLICIES, MOTOR_NAMES, NODE_NAME, NODE_REASONS, NS,
+                       RECEIVED, REJECT_REASONS, STREAM_REASONS, SYNC_POLICIES,
+                       TRAJECTORY_REASONS, TRAJECTORY_REJECT_REASONS, WRENCH_JOINTS)
+from .contract import PLATFORM_JOINT as DEFAULT_PLATFORM_JOINT
 from .dynamics import FORMULATIONS, InverseDynamics, SOLVERS, warm_up
 from .errors import ModelError
 from .executor import SetpointExecutor
 from .kinematics import ACTUATED_JOINT, SINGULARITY_CONDITION
 from .model import default_model, load_model, N_LEGS
-from .setpoints import (ACTUATOR_NAMES, Computed, DEFAULT_INPUT_TIMEOUT,
-                        DEFAULT_MAX_TRAJECTORY_POINTS, DEFAULT_PLATFORM_JOINT, JOINT_STATE_NAMES,
-                        MISSING_MOTION_POLICIES, MOTOR_NAMES, NS, SetpointStream,
-                        STREAM_REASONS, SYNC_POLICIES, TRAJECTORY_REASONS, TrajectoryComputed,
-                        WRENCH_JOINTS)
+from .setpoints import Computed, SetpointStream, TrajectoryComputed
 
-NODE_NAME = 'inverse_dynamics_node'
-#: Reasons the node itself rejects a setpoint for, beyond the stream's (setpoints.py).
-NODE_REASONS = ('non_finite_result', 'internal_error')
-#: Reasons the core (SetpointError.reason) rejects a setpoint for.
-CORE_REASONS = ('bad_input', 'ik_not_converged', 'stroke_limit', 'leg_singularity',
-                'platform_singularity', 'solver_not_converged', 'force_limit', 'torque_limit')
-#: Every reason, each shown in /diagnostics as ``rejected.<reason>`` (even when 0).
-REJECT_REASONS = STREAM_REASONS + CORE_REASONS + NODE_REASONS
-#: The inputs counted as received.<input>: a setpoint message of one point is a 'setpoint',
-#: of N ≠ 1 points a 'trajectory'.
-RECEIVED = ('pose', 'twist', 'accel', 'wrench', 'setpoint', 'trajectory')
-#: Every reason a trajectory is rejected for: ``trajectory_rejected.<reason>``.
-TRAJECTORY_REJECT_REASONS = TRAJECTORY_REASONS + REJECT_REASONS
-#: Inputs: the stream's method, the CDR decoder and the topic, in subscription order.
-INPUTS = {'twist': ('twist_setpoint', cdr.twist_stamped, TwistStamped),
-          'accel': ('accel_setpoint', cdr.accel_stamped, AccelStamped),
-          'wrench': ('external_wrench', cdr.wrench_stamped, WrenchStamped),
-          'setpoint': ('setpoint', cdr.multi_dof_joint_trajectory, MultiDOFJointTrajectory),
-          'pose': ('pose_setpoint', cdr.pose_stamped, PoseStamped)}
+#: The ROS message class of each input (contract.INPUTS), for the subscriptions and the
+#: CDR fallback.
+_MESSAGE_TYPES = {'twist': TwistStamped, 'accel': AccelStamped, 'wrench': WrenchStamped,
+                  'setpoint': MultiDOFJointTrajectory, 'pose': PoseStamped}
+#: cdr.decode's fallback in the node: rclpy's deserialiser (one warning a process).
+CDR_FALLBACK = Fallback(lambda kind, raw: deserialize_message(raw, _MESSAGE_TYPES[kind]),
+                        lambda text: rclpy.logging.get_logger(NODE_NAME).warning(text))
+
+
+def _decoder(kind):
+    """Return the node's decoder of input ``kind``: cdr.decode with rclpy's fallback."""
+    return lambda raw: cdr.decode(kind, raw, CDR_FALLBACK)
+
+
+#: Inputs: the stream's method, the decoder and the topic, in subscription order.
+INPUTS = {kind: (topic.name, _decoder(kind), _MESSAGE_TYPES[kind])
+          for kind, topic in INPUT_TOPICS.items()}
 
 _NS = NS
 #: No QoS-event handlers on the outputs: rclpy gives every publisher two by default

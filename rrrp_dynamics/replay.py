@@ -1,43 +1,67 @@
 """
 Offline replay: the node's outputs for the inputs of a bag, computed by the core here.
 
-Runs the same ``setpoints.SetpointStream`` as the node, so an offline replay is what the
-node would publish.  ``ReplaySummary`` is shared with ``live_replay``.  Imports the core
-(``setpoints``) and ``rosbag_io``; no rclpy.
+The node's path without ROS, function for function: a bag holds the node's CDR as it is,
+so every input message is decoded by ``cdr.decode`` (with rosbags' deserialiser as the
+fallback where the node has rclpy's), fed to the same ``setpoints.SetpointStream``, and
+every output written with the node's encoder (``outputs.OutputMessages``): an offline
+replay writes the bytes the node would publish.  ``ReplaySummary`` is shared with
+``live_replay``.  Imports the core (``cdr``, ``cdr_fallback``, ``outputs``, ``setpoints``)
+and ``rosbag_io``; no rclpy.
 """
 from __future__ import annotations
 
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
+import sys
 
 import numpy as np
 
-from . import setpoints
-from .rosbag_io import (ACCEL_TOPIC, ALL_INPUT_TOPICS, BagWriter, BASE_FRAME, deserialize,
-                        input_groups, output_messages, OUTPUT_TOPICS, PLATFORM_FRAME, POSE_TOPIC,
-                        SETPOINT_TOPIC, SETPOINT_TOPICS, TWIST_TOPIC, WRENCH_TOPIC)
-
-DEFAULT_INPUT_TIMEOUT = setpoints.DEFAULT_INPUT_TIMEOUT
-_FEED = {POSE_TOPIC: ('pose', setpoints.pose_input), TWIST_TOPIC: ('twist', setpoints.twist_input),
-         ACCEL_TOPIC: ('accel', setpoints.accel_input),
-         WRENCH_TOPIC: ('wrench', setpoints.wrench_input),
-         SETPOINT_TOPIC: ('setpoint', setpoints.multi_dof_input)}
+from . import cdr, setpoints
+from .cdr_fallback import Fallback
+from .contract import BASE_FRAME, DEFAULT_INPUT_TIMEOUT, PLATFORM_FRAME
+from .outputs import OutputMessages
+from .rosbag_io import (ALL_INPUT_TOPICS, BagWriter, input_groups, INPUT_KINDS, OUTPUT_TOPICS,
+                        typestore)
 
 
-def feed(stream: setpoints.SetpointStream, topic: str, msg) -> list:
+def _warn(text: str):
+    print(f'rrrp-dynamics: warning: {text}', file=sys.stderr)
+
+
+def _rosbags_deserialize(kind: str, raw):
+    return typestore().deserialize_cdr(raw, ALL_INPUT_TOPICS[_TOPICS[kind]])
+
+
+_TOPICS = {kind: topic for topic, kind in INPUT_KINDS.items()}
+#: The offline fallback of cdr.decode: rosbags' deserialiser (one warning a process).
+FALLBACK = Fallback(_rosbags_deserialize, _warn)
+
+
+def decode(topic: str, raw, fallback=FALLBACK):
+    """Decode one raw input message of a bag topic as the node does (``cdr.decode``)."""
+    return cdr.decode(INPUT_KINDS[topic], raw, fallback)
+
+
+def feed(stream: setpoints.SetpointStream, topic: str, raw, fallback=FALLBACK) -> list:
     """
-    Give one input message (rosbags or rclpy) to a SetpointStream: its outcomes.
+    Give one raw input message of a bag topic to a SetpointStream: its outcomes.
 
-    A setpoint message of N ≠ 1 points (a trajectory) is not a setpoint: it gives none
-    (the node answers it on feedforward_trajectory; a replay does not record those).
+    As the node's input callback: a message that cannot be decoded is counted as malformed
+    (a pose or setpoint message is then a rejected setpoint).  A setpoint message of N ≠ 1
+    points (a trajectory) is not a setpoint: it gives none (the node answers it on
+    feedforward_trajectory; a replay does not record those).
     """
-    method, convert = _FEED[topic]
-    item = convert(msg)
-    if topic == SETPOINT_TOPIC and len(item.counts) != 1:
+    kind = INPUT_KINDS[topic]
+    try:
+        item = cdr.decode(kind, raw, fallback)
+    except cdr.CdrError as err:
+        return stream.malformed(kind, str(err))
+    if kind == 'setpoint' and len(item.counts) != 1:
         stream.trajectory(item)
         return []
-    return getattr(stream, method)(item)
+    return getattr(stream, kind)(item)
 
 
 @dataclass
@@ -82,22 +106,24 @@ def replay_offline(in_bag: Path, out_bag: Path, dynamics, sync_policy: str = 'la
     """
     Run the core on the inputs of ``in_bag`` as the node does; write its outputs to ``out_bag``.
 
-    The same SetpointStream as the node; the output bag holds the node's output topics.
+    The node's decoders, SetpointStream and encoder; the output bag holds the node's output
+    topics, each message the bytes the node publishes.
     """
     stream = setpoints.SetpointStream(dynamics, sync_policy, input_timeout=input_timeout,
                                       base_frame=BASE_FRAME, platform_frame=PLATFORM_FRAME)
+    encoder = OutputMessages()
     summary = ReplaySummary()
     with BagWriter(out_bag, OUTPUT_TOPICS, storage) as writer:
         for _, group in input_groups(in_bag):
             for topic, raw in group:
-                msg = deserialize(raw, ALL_INPUT_TOPICS[topic])
-                summary.inputs += topic in SETPOINT_TOPICS and (
-                    topic == POSE_TOPIC or len(msg.points) == 1)
-                for outcome in feed(stream, topic, msg):
+                before = stream.counters.received['pose'] + stream.counters.received['setpoint']
+                for outcome in feed(stream, topic, raw):
                     if isinstance(outcome, setpoints.Computed):
                         summary.outputs += 1
-                        for out_topic, msg in output_messages(outcome.stamp, outcome.result):
-                            writer.write_message(out_topic, outcome.stamp, msg)
+                        for out_topic, data in encoder.setpoint(outcome.stamp, outcome.result):
+                            writer.write(out_topic.bag_name, outcome.stamp, data)
+                summary.inputs += (stream.counters.received['pose']
+                                   + stream.counters.received['setpoint'] - before)
         summary.messages_written = sum(writer.counts.values())
     summary.reject_reasons = Counter(stream.counters.rejected)
     return summary

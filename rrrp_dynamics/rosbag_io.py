@@ -2,8 +2,11 @@
 Rosbag I/O on the ``rosbags`` library: topics, stamps, message templates, reading, writing.
 
 The bottom of the bag tools (``input_bags``, ``replay``, ``live_replay``, ``compare``,
-``plot`` and ``demo`` build on it); it imports only the ROS-free core (``setpoints``,
-``dynamics``, ``model``) and, when a bag is opened, ``rosbags``.  No rclpy.
+``plot`` and ``demo`` build on it); it imports only the ROS-free core (``contract``,
+``cdr_fallback``) and, when a bag is opened, ``rosbags``.  No rclpy.  The topics are the
+contract's, by their names in a bag; the messages of a bag are the node's CDR as they are
+(``replay`` decodes and writes them with ``cdr`` and ``outputs``); ``rosbags`` reads and
+writes the bag files, and makes the input messages of ``make_bag``.
 
 Bags are rosbag2 directories (metadata version 9, as ROS 2 Jazzy writes them), sqlite3 by
 default or mcap, CDR-serialised with the Jazzy message definitions: ``ros2 bag info`` and
@@ -31,66 +34,52 @@ import tempfile
 
 import numpy as np
 
-from . import setpoints
-from .dynamics import JOINT_NUMBERS
-from .model import N_LEGS
+from . import contract
+from .cdr_fallback import stamp_ns
+from .contract import BASE_FRAME, PLATFORM_FRAME, PLATFORM_JOINT  # noqa: F401 — re-exported
 
 #: rosbag2 metadata version of ROS 2 Jazzy.
 BAG_VERSION = 9
 #: header.stamp of trajectory time t = 0 (ns); a fixed date (2023-11-14 22:13:20 UTC).
 STAMP_EPOCH_NS = 1_700_000_000 * 10**9
 STORAGES = ('sqlite3', 'mcap')
-BASE_FRAME, PLATFORM_FRAME = 'base', 'platform'
-PLATFORM_JOINT = setpoints.DEFAULT_PLATFORM_JOINT
 
-POSE_TOPIC, TWIST_TOPIC = '/pose_setpoint', '/twist_setpoint'
-ACCEL_TOPIC, WRENCH_TOPIC = '/accel_setpoint', '/external_wrench'
-#: The node's input topics, in the order the messages of one stamp are written and sent
-#: (the pose last: with the node's default sync policy it triggers the computation).
-INPUT_TOPICS = {
-    TWIST_TOPIC: 'geometry_msgs/msg/TwistStamped',
-    ACCEL_TOPIC: 'geometry_msgs/msg/AccelStamped',
-    WRENCH_TOPIC: 'geometry_msgs/msg/WrenchStamped',
-    POSE_TOPIC: 'geometry_msgs/msg/PoseStamped',
-}
-SETPOINT_TOPIC = '/setpoint'
+# The node's topics by their names in a bag (contract.Topic.bag_name).
+_INPUTS = contract.INPUTS
+POSE_TOPIC, TWIST_TOPIC = _INPUTS['pose'].bag_name, _INPUTS['twist'].bag_name
+ACCEL_TOPIC, WRENCH_TOPIC = _INPUTS['accel'].bag_name, _INPUTS['wrench'].bag_name
+SETPOINT_TOPIC = _INPUTS['setpoint'].bag_name
+#: The four-topic form: in the order the messages of one stamp are written and sent (the
+#: pose last: with the node's default sync policy it triggers the computation).
+INPUT_TOPICS = {_INPUTS[k].bag_name: _INPUTS[k].msgtype for k in contract.FOUR_TOPIC_INPUTS}
 #: The one-message form (make-bag --format setpoint): the wrench, then the setpoint message
 #: (trajectory_msgs/MultiDOFJointTrajectory of one point: pose, twist and acceleration).
-SETPOINT_INPUT_TOPICS = {
-    WRENCH_TOPIC: INPUT_TOPICS[WRENCH_TOPIC],
-    SETPOINT_TOPIC: 'trajectory_msgs/msg/MultiDOFJointTrajectory',
-}
+SETPOINT_INPUT_TOPICS = {_INPUTS[k].bag_name: _INPUTS[k].msgtype
+                         for k in contract.SETPOINT_INPUTS}
 #: Every input topic a bag may hold, in the order of one stamp (as the node subscribes them).
-ALL_INPUT_TOPICS = {TWIST_TOPIC: INPUT_TOPICS[TWIST_TOPIC],
-                    ACCEL_TOPIC: INPUT_TOPICS[ACCEL_TOPIC], **SETPOINT_INPUT_TOPICS,
-                    POSE_TOPIC: INPUT_TOPICS[POSE_TOPIC]}
+ALL_INPUT_TOPICS = {topic.bag_name: topic.msgtype for topic in _INPUTS.values()}
+#: The input kind (contract.INPUTS, cdr.decode) of each input topic.
+INPUT_KINDS = {topic.bag_name: kind for kind, topic in _INPUTS.items()}
 #: The topics a setpoint (one output) comes from: a pose, or a setpoint message.
 SETPOINT_TOPICS = (POSE_TOPIC, SETPOINT_TOPIC)
 #: make-bag --format: the input topics of each form.
 BAG_FORMATS = {'four': INPUT_TOPICS, 'setpoint': SETPOINT_INPUT_TOPICS}
-FORCES_TOPIC, EFFORTS_TOPIC, JOINT_STATES_TOPIC = ('/actuator_forces', '/actuator_efforts',
-                                                   '/joint_states')
-#: With a drive in the model (issue 12): θ_m, ω_m, τ_m as JointState; i_m (no header).
-MOTOR_EFFORTS_TOPIC, MOTOR_CURRENTS_TOPIC = '/motor_efforts', '/motor_currents'
+FORCES_TOPIC, EFFORTS_TOPIC = contract.FORCES.bag_name, contract.EFFORTS.bag_name
+JOINT_STATES_TOPIC = contract.JOINT_STATES.bag_name
+#: With a drive in the model: θ_m, ω_m, τ_m as JointState; i_m (no header).
+MOTOR_EFFORTS_TOPIC = contract.MOTOR_EFFORTS.bag_name
+MOTOR_CURRENTS_TOPIC = contract.MOTOR_CURRENTS.bag_name
 MOTOR_TOPICS = (MOTOR_EFFORTS_TOPIC, MOTOR_CURRENTS_TOPIC)
 
 
 def joint_wrench_topic(leg: int, joint: int) -> str:
     """Topic of the wrench of joint ``joint`` (1, 2, 4, 5, 6) of leg ``leg`` (1..6)."""
-    return f'/joint_wrenches/leg{leg}/joint{joint}'
+    return contract.joint_wrench_topic(leg, joint).bag_name
 
 
-JOINT_WRENCH_TOPICS = tuple(joint_wrench_topic(leg, joint) for leg in range(1, N_LEGS + 1)
-                            for joint in JOINT_NUMBERS)
-#: The node's output topics (bag names) and their types.
-OUTPUT_TOPICS = {
-    FORCES_TOPIC: 'std_msgs/msg/Float64MultiArray',
-    EFFORTS_TOPIC: 'sensor_msgs/msg/JointState',
-    MOTOR_EFFORTS_TOPIC: 'sensor_msgs/msg/JointState',
-    MOTOR_CURRENTS_TOPIC: 'std_msgs/msg/Float64MultiArray',
-    JOINT_STATES_TOPIC: 'sensor_msgs/msg/JointState',
-    **dict.fromkeys(JOINT_WRENCH_TOPICS, 'geometry_msgs/msg/WrenchStamped'),
-}
+JOINT_WRENCH_TOPICS = tuple(topic.bag_name for topic in contract.JOINT_WRENCHES)
+#: The node's output topics of a setpoint (bag names) and their types.
+OUTPUT_TOPICS = {topic.bag_name: topic.msgtype for topic in contract.SETPOINT_OUTPUTS}
 CUSTOM_CONDITION, CUSTOM_GRAVITY, CUSTOM_SOURCE = ('rrrp_dynamics.condition',
                                                    'rrrp_dynamics.gravity',
                                                    'rrrp_dynamics.source')
@@ -119,7 +108,7 @@ def time_of_stamp(stamp: int) -> float:
 
 
 def stamp_of_header(header) -> int:
-    return setpoints.stamp_ns(header.stamp)
+    return stamp_ns(header.stamp)
 
 
 def _rosbag2():
@@ -394,53 +383,6 @@ def make_bag(path: Path, setpoints, storage: str = 'sqlite3', custom_data=None,
             for topic, msg in setpoint.messages(form=form):
                 writer.write_message(topic, setpoint.stamp, msg)
     return sum(writer.counts.values())
-
-
-def leg_array(values):
-    """Return a Float64MultiArray of six values, one a leg (actuator_forces' layout)."""
-    return message('std_msgs/msg/Float64MultiArray', layout=message(
-        'std_msgs/msg/MultiArrayLayout', dim=[message(
-            'std_msgs/msg/MultiArrayDimension', label='leg', size=N_LEGS, stride=N_LEGS)],
-        data_offset=0), data=np.array(values, dtype=np.float64))
-
-
-def output_messages(stamp: int, result, joint_states: bool = True,
-                    joint_wrenches: bool = True) -> list:
-    """
-    Return the node's output messages of one computed setpoint: [(topic, message)].
-
-    The motor topics only with a drive in the model (motor_currents with its K_t).
-    """
-    forces = result.actuator_forces
-    q, qd = result.motion.q, result.motion.qd
-    messages = [
-        (FORCES_TOPIC, leg_array(forces)),
-        (EFFORTS_TOPIC, message(OUTPUT_TOPICS[EFFORTS_TOPIC], header=header(stamp, ''),
-                                name=list(setpoints.ACTUATOR_NAMES), position=q[:, 3].copy(),
-                                velocity=qd[:, 3].copy(), effort=np.array(forces)))]
-    motor = result.motor
-    if motor is not None:
-        messages.append((MOTOR_EFFORTS_TOPIC, message(
-            OUTPUT_TOPICS[MOTOR_EFFORTS_TOPIC], header=header(stamp, ''),
-            name=list(setpoints.MOTOR_NAMES), position=np.array(motor.angle, dtype=np.float64),
-            velocity=np.array(motor.velocity, dtype=np.float64),
-            effort=np.array(motor.torque, dtype=np.float64))))
-        if motor.current is not None:
-            messages.append((MOTOR_CURRENTS_TOPIC, leg_array(motor.current)))
-    if joint_states:
-        messages.append((JOINT_STATES_TOPIC, message(
-            OUTPUT_TOPICS[JOINT_STATES_TOPIC], header=header(stamp, ''),
-            name=list(setpoints.JOINT_STATE_NAMES), position=q.ravel().copy(),
-            velocity=qd.ravel().copy(), effort=np.empty(0))))
-    if joint_wrenches:
-        rows = result.joint_wrenches.reshape(-1, 6)
-        for topic, row in zip(JOINT_WRENCH_TOPICS, rows):
-            frame = topic.removeprefix('/joint_wrenches/').replace('/', '_')
-            messages.append((topic, message(
-                OUTPUT_TOPICS[topic], header=header(stamp, frame), wrench=message(
-                    'geometry_msgs/msg/Wrench', force=vector3(row[:3]),
-                    torque=vector3(row[3:])))))
-    return messages
 
 
 def read_forces(path: Path) -> dict:

@@ -20,14 +20,14 @@ what an offline bag replay does with the same messages, so that both give the sa
 Checks run in a fixed order, the first failure names the reason: the pose's frame,
 finiteness and quaternion; its stamp; then, when the setpoint is computed, the twist's and
 the acceleration's presence, age, frame and finiteness, the wrench's frame and finiteness,
-and the core's own reasons.  Messages are read by attribute (``header.stamp.sec``,
-``pose.position.x``, …), so rclpy messages and rosbags messages both work.
+and the core's own reasons.  Messages come decoded (``cdr.decode``: ``Input``,
+``MultiDOFInput``), by the node from the wire and by the offline replay from a bag.
 
-The one-message form (``setpoint``, trajectory_msgs/MultiDOFJointTrajectory, read by
-``multi_dof_input``): a message of one point is one setpoint, checked like a pose with the
-twist and acceleration of the same point (``SetpointStream.setpoint``): header.frame_id
-(``wrong_frame``), ``joint_names`` = [platform joint] (``wrong_joint``), one transform and
-zero or one velocity and acceleration (``mismatched_lengths``), then as a pose; missing
+The one-message form (``setpoint``, trajectory_msgs/MultiDOFJointTrajectory): a message
+of one point is one setpoint, checked like a pose with the twist and acceleration of the
+same point (``SetpointStream.setpoint``): header.frame_id (``wrong_frame``),
+``joint_names`` = [platform joint] (``wrong_joint``), one transform and zero or one
+velocity and acceleration (``mismatched_lengths``), then as a pose; missing
 velocities/accelerations are ``missing_motion`` (zero with ``missing_motion zero``).  A
 message of N ≠ 1 points is a planned trajectory (``SetpointStream.trajectory``): every point
 is checked the same way, stamped header.stamp + time_from_start, with the newest wrench (its
@@ -35,8 +35,8 @@ age taken at header.stamp) for every point, and the whole trajectory is computed
 or rejected under one reason naming the first bad point (``TRAJECTORY_REASONS`` beyond the
 setpoint's); it leaves the stream's warm starts and stamps alone.
 
-Core (no ROS): imports ``errors``, ``model``, ``rotation``, ``dynamics``; used by
-``node`` and by the bag tools (``rosbag_io``, ``replay``).
+Core (no ROS): imports ``contract``, ``cdr``, ``errors``, ``rotation``, ``dynamics``; used
+by ``node`` and by the offline replay (``replay``).
 """
 from __future__ import annotations
 
@@ -46,105 +46,22 @@ import math
 
 import numpy as np
 
-from .dynamics import BatchResult, DynamicsResult, InverseDynamics, JOINT_NUMBERS
+# Input, MultiDOFInput, the names and the reasons are the contract's (``cdr``, ``contract``);
+# they are imported here under their old names too.
+from .cdr import Input, MultiDOFInput
+from .cdr_fallback import (accel_input, multi_dof_input, pose_input,  # noqa: F401
+                           stamp_ns, twist_input, wrench_input)
+from .contract import (ACTUATOR_NAMES, DEFAULT_INPUT_TIMEOUT,  # noqa: F401
+                       DEFAULT_MAX_TRAJECTORY_POINTS, JOINT_STATE_NAMES,
+                       MISSING_MOTION_POLICIES, MOTOR_NAMES, NS, STREAM_REASONS,
+                       SYNC_POLICIES, TRAJECTORY_REASONS, WRENCH_JOINTS)
+from .contract import PLATFORM_JOINT as DEFAULT_PLATFORM_JOINT
+from .dynamics import BatchResult, DynamicsResult, InverseDynamics
 from .errors import SetpointError
-from .model import N_LEGS
 from .rotation import QUATERNION_NORM_TOLERANCE, quaternion_to_matrix
 
-SYNC_POLICIES = ('latest', 'exact')
-MISSING_MOTION_POLICIES = ('reject', 'zero')
 #: sync_policy exact: at most this many stamps are buffered per input.
 EXACT_BUFFER_LIMIT = 64
-#: The node's default input_timeout (s).
-DEFAULT_INPUT_TIMEOUT = 0.1
-#: Reasons the stream itself rejects a setpoint for (the core adds its own).
-STREAM_REASONS = ('wrong_frame', 'non_finite', 'bad_quaternion', 'stamp_regression',
-                  'duplicate_stamp', 'missing_motion', 'stale_motion', 'wrench_frame',
-                  'wrong_joint', 'mismatched_lengths', 'malformed_message')
-#: Reasons a whole trajectory is rejected for, beyond those of a bad point.
-TRAJECTORY_REASONS = ('empty_trajectory', 'too_many_points', 'unordered_time')
-#: The node's default max_trajectory_points and platform_joint_name.
-DEFAULT_MAX_TRAJECTORY_POINTS = 10_000
-DEFAULT_PLATFORM_JOINT = 'platform'
-NS = 1_000_000_000
-
-#: Output names: actuator_efforts, joint_states, and the (leg, joint) of the 30 joint-wrench
-#: topics in the order of DynamicsResult.joint_wrenches.
-ACTUATOR_NAMES = tuple(f'leg{j}_actuator' for j in range(1, N_LEGS + 1))
-#: Output names of motor_efforts (with a drive in the model, issue 12).
-MOTOR_NAMES = tuple(f'leg{j}_motor' for j in range(1, N_LEGS + 1))
-JOINT_STATE_NAMES = tuple(f'leg{j}_joint{i}' for j in range(1, N_LEGS + 1) for i in range(1, 7))
-WRENCH_JOINTS = tuple((j, i) for j in range(1, N_LEGS + 1) for i in JOINT_NUMBERS)
-
-
-@dataclass(frozen=True)
-class Input:
-    """One input message as plain values."""
-
-    stamp: int            # header.stamp (ns)
-    frame_id: str
-    values: tuple         # pose: (px, py, pz, qx, qy, qz, qw); twist/accel/wrench: 6 numbers
-
-
-def stamp_ns(stamp) -> int:
-    return stamp.sec * NS + stamp.nanosec
-
-
-def pose_input(msg) -> Input:
-    p, o = msg.pose.position, msg.pose.orientation
-    return Input(stamp_ns(msg.header.stamp), msg.header.frame_id,
-                 (p.x, p.y, p.z, o.x, o.y, o.z, o.w))
-
-
-def twist_input(msg) -> Input:
-    lin, ang = msg.twist.linear, msg.twist.angular
-    return Input(stamp_ns(msg.header.stamp), msg.header.frame_id,
-                 (lin.x, lin.y, lin.z, ang.x, ang.y, ang.z))
-
-
-def accel_input(msg) -> Input:
-    lin, ang = msg.accel.linear, msg.accel.angular
-    return Input(stamp_ns(msg.header.stamp), msg.header.frame_id,
-                 (lin.x, lin.y, lin.z, ang.x, ang.y, ang.z))
-
-
-def wrench_input(msg) -> Input:
-    f, m = msg.wrench.force, msg.wrench.torque
-    return Input(stamp_ns(msg.header.stamp), msg.header.frame_id,
-                 (f.x, f.y, f.z, m.x, m.y, m.z))
-
-
-@dataclass(frozen=True, eq=False)
-class MultiDOFInput:
-    """A trajectory_msgs/MultiDOFJointTrajectory as arrays (the points' lists concatenated)."""
-
-    stamp: int                 # header.stamp (ns)
-    frame_id: str
-    joint_names: tuple
-    counts: np.ndarray         # (N, 3) int: transforms, velocities, accelerations of each point
-    transforms: np.ndarray     # (Σ, 7) translation x, y, z, rotation x, y, z, w
-    velocities: np.ndarray     # (Σ, 6) linear, angular
-    accelerations: np.ndarray  # (Σ, 6) linear, angular
-    times: np.ndarray          # (N, 2) int: time_from_start sec, nanosec
-
-
-def multi_dof_input(msg) -> MultiDOFInput:
-    """Read a MultiDOFJointTrajectory message (rclpy or rosbags) as a MultiDOFInput."""
-    counts, times, rows = [], [], ([], [], [])
-    for point in msg.points:
-        counts.append((len(point.transforms), len(point.velocities), len(point.accelerations)))
-        for t in point.transforms:
-            p, o = t.translation, t.rotation
-            rows[0].append((p.x, p.y, p.z, o.x, o.y, o.z, o.w))
-        for kind, twists in ((1, point.velocities), (2, point.accelerations)):
-            for v in twists:
-                rows[kind].append((v.linear.x, v.linear.y, v.linear.z,
-                                   v.angular.x, v.angular.y, v.angular.z))
-        times.append((point.time_from_start.sec, point.time_from_start.nanosec))
-    arrays = [np.array(r, float).reshape(-1, width) for r, width in zip(rows, (7, 6, 6))]
-    return MultiDOFInput(stamp_ns(msg.header.stamp), msg.header.frame_id,
-                         tuple(msg.joint_names), np.array(counts, np.int64).reshape(-1, 3),
-                         *arrays, np.array(times, np.int64).reshape(-1, 2))
 
 
 @dataclass(frozen=True)

@@ -198,7 +198,8 @@ def test_offline_replay_follows_the_node_rules():
     """
     Sync policies, input_timeout, frames and stamp order, as inverse_dynamics_node.
 
-    The offline replay and the node share rrrp_dynamics.setpoints.SetpointStream.
+    The offline replay and the node share the decoders (cdr.decode) and
+    rrrp_dynamics.setpoints.SetpointStream.
     """
     (t0, p, q, v, a, w), (t1, *second) = paper_rows(3)[:2]
     first = rosbag_io.Setpoint(rosbag_io.stamp_of_time(t0), p, q, v, a, w)
@@ -208,17 +209,20 @@ def test_offline_replay_follows_the_node_rules():
     def computed(outcomes):
         return [o for o in outcomes if isinstance(o, setpoints.Computed)]
 
+    def feed(stream, topic, msg):                   # a bag holds the serialised message
+        return replay.feed(stream, topic, rosbag_io.serialize(msg))
+
     latest = setpoints.SetpointStream(InverseDynamics())
-    assert computed(replay.feed(latest, '/pose_setpoint', messages['/pose_setpoint'])) == []
+    assert computed(feed(latest, '/pose_setpoint', messages['/pose_setpoint'])) == []
     assert latest.counters.rejected == {'missing_motion': 1}
     for topic in ('/twist_setpoint', '/accel_setpoint'):
-        assert replay.feed(latest, topic, messages[topic]) == []
+        assert feed(latest, topic, messages[topic]) == []
     # no wrench yet: computed without load; the same stamp again is fine under latest
-    unloaded, = computed(replay.feed(latest, '/pose_setpoint', messages['/pose_setpoint']))
+    unloaded, = computed(feed(latest, '/pose_setpoint', messages['/pose_setpoint']))
     platform_wrench = rosbag_io.message('geometry_msgs/msg/WrenchStamped', header=rosbag_io.header(
         first.stamp, 'platform'), wrench=messages['/external_wrench'].wrench)
-    replay.feed(latest, '/external_wrench', platform_wrench)
-    loaded, = computed(replay.feed(latest, '/pose_setpoint', messages['/pose_setpoint']))
+    feed(latest, '/external_wrench', platform_wrench)
+    loaded, = computed(feed(latest, '/pose_setpoint', messages['/pose_setpoint']))
     direct = InverseDynamics().solve(p, q, v, a, (quaternion_to_matrix(q) @ np.reshape(
         w, (2, 3)).T).T.ravel())
     np.testing.assert_allclose(loaded.result.actuator_forces, direct.actuator_forces,
@@ -226,17 +230,17 @@ def test_offline_replay_follows_the_node_rules():
     assert not np.allclose(loaded.result.actuator_forces, unloaded.result.actuator_forces)
     # a pose 0.2 s after the newest twist/accel (input_timeout 0.1 s) is stale
     late = dict(rosbag_io.Setpoint(first.stamp + 200_000_000, p, q, v, a, w).messages())
-    rejected, = replay.feed(latest, '/pose_setpoint', late['/pose_setpoint'])
+    rejected, = feed(latest, '/pose_setpoint', late['/pose_setpoint'])
     assert rejected.reason == 'stale_motion' and latest.counters.rejected['stale_motion'] == 1
 
     exact = setpoints.SetpointStream(InverseDynamics(), 'exact')
     second_messages = dict(later.messages())
-    assert replay.feed(exact, '/pose_setpoint', second_messages['/pose_setpoint']) == []
-    assert replay.feed(exact, '/twist_setpoint', messages['/twist_setpoint']) == []  # other stamp
-    assert replay.feed(exact, '/twist_setpoint', second_messages['/twist_setpoint']) == []
-    done, = replay.feed(exact, '/accel_setpoint', second_messages['/accel_setpoint'])
+    assert feed(exact, '/pose_setpoint', second_messages['/pose_setpoint']) == []
+    assert feed(exact, '/twist_setpoint', messages['/twist_setpoint']) == []  # other stamp
+    assert feed(exact, '/twist_setpoint', second_messages['/twist_setpoint']) == []
+    done, = feed(exact, '/accel_setpoint', second_messages['/accel_setpoint'])
     assert isinstance(done, setpoints.Computed) and done.stamp == later.stamp
-    rejected, = replay.feed(exact, '/pose_setpoint', messages['/pose_setpoint'])
+    rejected, = feed(exact, '/pose_setpoint', messages['/pose_setpoint'])
     assert exact.counters.rejected == {'stamp_regression': 1}
 
 
@@ -361,6 +365,11 @@ def test_live_replay_equals_offline(live_node, condition3_bag, offline3, tmp_pat
         counts = {c.topic: c.msgcount for c in reader.connections}
     assert counts == dict.fromkeys(set(rosbag_io.OUTPUT_TOPICS) - set(rosbag_io.MOTOR_TOPICS), 31)
     assert run_cli('compare', offline3, out, '--tol', 1e-9) == 0, capsys.readouterr().out
+    # replay = node, byte for byte: the offline replay writes what the node publishes
+    live_bytes = {(topic, stamp): raw for topic, stamp, raw in rosbag_io.read_bag(out)}
+    offline_bytes = {(topic, stamp): raw for topic, stamp, raw in rosbag_io.read_bag(offline3)}
+    assert len(live_bytes) == 31 * 33
+    assert live_bytes == offline_bytes
     live, offline = compare.read_outputs(out), compare.read_outputs(offline3)
     assert live.forces.keys() == offline.forces.keys()
     for stamp in offline.forces:

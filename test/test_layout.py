@@ -18,10 +18,12 @@ PACKAGE = Path(__file__).resolve().parent.parent / 'rrrp_dynamics'
 #: layer of each module above the core (core = 0); a module imports only lower layers,
 #: or the modules of its own layer named in SAME_LAYER (core modules import each other).
 LAYERS = {'csv_io': 1, 'rosbag_io': 1,
-          'solve': 2, 'input_bags': 2, 'replay': 2, 'live_replay': 2, 'compare': 2,
+          'solve': 2, 'input_bags': 2, 'replay': 2, 'live_replay': 2, 'readiness': 2,
+          'compare': 2,
           'plot': 2, 'demo': 2, 'node': 2, 'executor': 2,
           'cli': 3}
-SAME_LAYER = {'live_replay': {'replay'}, 'demo': {'input_bags', 'replay', 'live_replay', 'plot'},
+SAME_LAYER = {'live_replay': {'replay', 'readiness'},
+              'demo': {'input_bags', 'replay', 'live_replay', 'readiness', 'plot'},
               'node': {'executor'}, 'rosbag_io': set(), 'csv_io': set()}
 ROS_PACKAGES = {'rclpy', 'rcl_interfaces', 'std_msgs', 'geometry_msgs', 'sensor_msgs',
                 'diagnostic_msgs', 'builtin_interfaces', 'trajectory_msgs'}
