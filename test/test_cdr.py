@@ -10,7 +10,9 @@ reading too — never another exception.  Encoding: the node's output bytes dese
 intended message and equal the bytes rclpy sends for it except the alignment padding (zero
 here, whatever was in rclpy's buffer there) — of the message rclpy publishes, taken off the
 wire by a raw subscription (``serialize_message`` is 4 bytes longer for an empty float64[]
-at the end).
+at the end).  The fallback: big-endian CDR of every input type gives the node the outputs
+of little endian, with one warning; malformed bytes of another encapsulation are still
+refused.
 """
 from __future__ import annotations
 
@@ -24,7 +26,7 @@ import numpy as np
 import pytest
 from rclpy.serialization import deserialize_message, serialize_message
 import ros_helpers as rh
-from rrrp_dynamics import cdr, setpoints
+from rrrp_dynamics import cdr, cdr_fallback, contract
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import (JointTrajectory, MultiDOFJointTrajectory,
@@ -112,12 +114,12 @@ def random_trajectory(rng):
     return msg
 
 
-DECODERS = {PoseStamped: (cdr.pose_stamped, setpoints.pose_input),
-            TwistStamped: (cdr.twist_stamped, setpoints.twist_input),
-            AccelStamped: (cdr.accel_stamped, setpoints.accel_input),
-            WrenchStamped: (cdr.wrench_stamped, setpoints.wrench_input),
+DECODERS = {PoseStamped: (cdr.pose_stamped, cdr_fallback.pose_input),
+            TwistStamped: (cdr.twist_stamped, cdr_fallback.twist_input),
+            AccelStamped: (cdr.accel_stamped, cdr_fallback.accel_input),
+            WrenchStamped: (cdr.wrench_stamped, cdr_fallback.wrench_input),
             MultiDOFJointTrajectory: (cdr.multi_dof_joint_trajectory,
-                                      setpoints.multi_dof_input)}
+                                      cdr_fallback.multi_dof_input)}
 
 
 def _bits(values):
@@ -129,7 +131,7 @@ def assert_same(decoded, expected):
     assert type(decoded) is type(expected)
     assert decoded.stamp == expected.stamp
     assert decoded.frame_id == expected.frame_id
-    if isinstance(expected, setpoints.Input):
+    if isinstance(expected, cdr.Input):
         np.testing.assert_array_equal(_bits(decoded.values), _bits(expected.values))
         return
     assert decoded.joint_names == expected.joint_names
@@ -223,7 +225,7 @@ def test_a_long_regular_trajectory_decodes_through_the_array_path():
         msg.points.append(point)
     msg.points[1500].accelerations = []               # one irregular point in the middle
     data = serialize_message(msg)
-    assert_same(cdr.multi_dof_joint_trajectory(data), setpoints.multi_dof_input(msg))
+    assert_same(cdr.multi_dof_joint_trajectory(data), cdr_fallback.multi_dof_input(msg))
 
 
 # ----- encoding ------------------------------------------------------------------------------
@@ -274,9 +276,9 @@ def assert_rclpy_bytes(data: bytes, msg, wire):
 
 def test_joint_state_and_float64_multi_array_are_rclpy_messages(wire):
     rng = np.random.default_rng(2)
-    names = setpoints.JOINT_STATE_NAMES
+    names = contract.JOINT_STATE_NAMES
     states = cdr.joint_state(names, effort=False)
-    efforts = cdr.joint_state(setpoints.ACTUATOR_NAMES)
+    efforts = cdr.joint_state(contract.ACTUATOR_NAMES)
     forces = cdr.float64_multi_array('leg', 6)
     for stamp in (0, 1_797_202_155_220_568_695, 2**31 * SEC - 1):
         values = [_number(rng) for _ in range(6 * 36 + 18)]
@@ -290,7 +292,7 @@ def test_joint_state_and_float64_multi_array_are_rclpy_messages(wire):
         np.testing.assert_array_equal(_bits(back.velocity), _bits(values[36:72]))
         for name, chunk in zip(('position', 'velocity', 'effort'), (0, 1, 2)):
             efforts.arrays[name][:] = values[72 + 6 * chunk:78 + 6 * chunk]
-        msg = JointState(name=list(setpoints.ACTUATOR_NAMES), position=values[72:78],
+        msg = JointState(name=list(contract.ACTUATOR_NAMES), position=values[72:78],
                          velocity=values[78:84], effort=values[84:90])
         msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp, SEC)
         assert_rclpy_bytes(efforts.serialized(stamp), msg, wire)
@@ -306,13 +308,13 @@ def test_joint_state_and_float64_multi_array_are_rclpy_messages(wire):
 @pytest.mark.parametrize('points', [0, 1, 2, 1000])
 def test_feedforward_trajectory_is_an_rclpy_message(points, wire):
     rng = np.random.default_rng(points)
-    message = cdr.JointTrajectoryMessage(setpoints.ACTUATOR_NAMES)
+    message = cdr.JointTrajectoryMessage(contract.ACTUATOR_NAMES)
     arrays = [rng.normal(size=(points, 6)) for _ in range(4)]
     arrays[3][:min(points, 1)] = SPECIAL[:6][:1] * 6 if points else arrays[3][:0]
     times = np.stack([rng.integers(-5, 5, points), rng.integers(0, SEC, points)], axis=1)
     data = message.serialized(1_700_000_000_123_456_789, *arrays, times)
     back = deserialize_message(data, JointTrajectory)
-    assert list(back.joint_names) == list(setpoints.ACTUATOR_NAMES)
+    assert list(back.joint_names) == list(contract.ACTUATOR_NAMES)
     assert (back.header.stamp.sec, back.header.stamp.nanosec) == (1_700_000_000, 123_456_789)
     assert back.header.frame_id == ''
     assert len(back.points) == points
@@ -336,3 +338,78 @@ def test_wrench_stamped_messages_are_rclpy_messages(wire):
                back.wrench.torque.x, back.wrench.torque.y, back.wrench.torque.z]
         np.testing.assert_array_equal(_bits(got), _bits(row))
         assert_rclpy_bytes(data, back, wire)
+
+
+# ----- the fallback: CDR the fast decoders do not take -------------------------------------
+def big_endian(msg) -> bytes:
+    """Return the big-endian CDR of an rclpy message (rclpy writes little endian only)."""
+    from rrrp_dynamics import rosbag_io
+    typename = f'{type(msg).__module__.split(".")[0]}/msg/{type(msg).__name__}'
+    store = rosbag_io.typestore()
+    data = store.serialize_cdr(store.deserialize_cdr(serialize_message(msg), typename),
+                               typename, little_endian=False)
+    assert bytes(data[:2]) == b'\0\0'
+    return bytes(data)
+
+
+def test_the_node_reads_big_endian_cdr_as_little_endian(monkeypatch):
+    """Every input type, big endian: the node's outputs equal those of little endian."""
+    from node_rig import HOME, IDENTITY, NodeRig
+    from rrrp_dynamics import node as node_module
+    warnings = []
+    monkeypatch.setattr(node_module.CDR_FALLBACK, 'warn', warnings.append)
+    monkeypatch.setattr(node_module.CDR_FALLBACK, 'used', 0)
+    twist, accel = (0.01, -0.02, 0.005, 0.1, 0.05, -0.2), (0.3, 0.1, -0.2, 1.0, -0.5, 0.25)
+    wrench = (1.0, -2.0, 3.0, 0.1, 0.2, -0.3)
+    with rh.ros_context(DOMAIN_ID) as ctx:
+        rig = NodeRig(ctx)
+        try:
+            setpoint_pub = rig.probe.node.create_publisher(
+                MultiDOFJointTrajectory, f'{rig.namespace}/setpoint', 10)
+            rh.wait_until(lambda: setpoint_pub.get_subscription_count() > 0, 'setpoint link')
+            counters = rig.node.counters
+            outputs = {}
+            for endian in ('little', 'big'):
+                for form in ('four', 'setpoint'):
+                    rig.stamp += rh.SEC
+                    stamp = rig.stamp
+                    if form == 'four':
+                        sends = [('twist', rh.twist_msg(stamp, 'base', twist)),
+                                 ('accel', rh.accel_msg(stamp, 'base', accel)),
+                                 ('wrench', rh.wrench_msg(stamp, 'base', wrench)),
+                                 ('pose', rh.pose_msg(stamp, 'base', HOME, IDENTITY))]
+                    else:
+                        sends = [('wrench', rh.wrench_msg(stamp, 'base', wrench)),
+                                 ('setpoint', rh.setpoint_msg(
+                                     stamp, 'base', [(HOME, IDENTITY, twist, accel, 0)]))]
+                    for key, msg in sends:
+                        data = msg if endian == 'little' else big_endian(msg)
+                        before = counters()[f'received.{key}']
+                        (setpoint_pub if key == 'setpoint' else rig.probe.pubs[key]).publish(data)
+                        rh.wait_until(lambda k=key, n=before: counters()[f'received.{k}'] > n,
+                                      f'the node to receive the {endian}-endian {key}')
+                    msg = rig.probe.wait(lambda s=stamp: next(
+                        (m for m in rig.probe.efforts if rh.stamp_ns(m.header.stamp) == s),
+                        None), f'the efforts of the {endian}-endian {form} setpoint')
+                    outputs[endian, form] = _bits([*msg.position, *msg.velocity, *msg.effort])
+            assert counters()['computed'] == 4 and counters()['rejected'] == 0
+            assert not any(n for key, n in counters().items() if key.startswith('malformed.'))
+        finally:
+            rig.close()
+    first = outputs['little', 'four']
+    assert np.abs(first.view(float)[12:]).max() > 1.0            # real forces, not zeros
+    for key, values in outputs.items():
+        np.testing.assert_array_equal(values, first, err_msg=str(key))
+    assert node_module.CDR_FALLBACK.used == 6                    # 4 + 2 big-endian messages
+    assert len(warnings) == 1 and 'CDR_BE' in warnings[0], warnings
+
+
+def test_the_nodes_decoder_still_refuses_malformed_cdr_of_other_encapsulations():
+    """A truncated big-endian pose and buffers of no CDR encapsulation: CdrError."""
+    from rrrp_dynamics import node as node_module
+    _, decode, _ = node_module.INPUTS['pose']
+    data = big_endian(rh.pose_msg(5 * SEC, 'base', (0.0, 0.0, 0.3), (0.0, 0.0, 0.0, 1.0)))
+    assert decode(data).values == (0.0, 0.0, 0.3, 0.0, 0.0, 0.0, 1.0)
+    for bad in (data[:40], b'\x00\x05' + data[2:], b'\x01\x00' + data[2:]):
+        with pytest.raises(cdr.CdrError):
+            decode(bad)

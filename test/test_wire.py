@@ -194,8 +194,8 @@ def big_endian(topic, raw):
 
 
 @pytest.mark.parametrize('form', ['four', 'setpoint'])
-def test_big_endian_bags_replay_to_the_same_bytes_with_one_warning(bags, tmp_path, form,
-                                                                    capsys, monkeypatch):
+def test_big_endian_bags_replay_to_the_same_bytes_with_one_warning(
+        bags, tmp_path, form, capsys, monkeypatch):
     monkeypatch.setattr(replay.FALLBACK, 'used', 0)
     rewrite_bag(bags / form, tmp_path / 'be', big_endian)
     capsys.readouterr()
