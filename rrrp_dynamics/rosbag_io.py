@@ -5,8 +5,8 @@ The bottom of the bag tools (``input_bags``, ``replay``, ``live_replay``, ``comp
 ``plot`` and ``demo`` build on it); it imports only the ROS-free core (``contract``,
 ``cdr_fallback``) and, when a bag is opened, ``rosbags``.  No rclpy.  The topics are the
 contract's, by their names in a bag; the messages of a bag are the node's CDR as they are
-(``replay`` decodes and writes them with ``cdr`` and ``outputs``); ``rosbags`` reads and
-writes the bag files, and makes the input messages of ``make_bag``.
+(``replay`` decodes and writes them with ``cdr`` and ``outputs``, ``make_bag`` writes
+them with ``cdr_templates``); ``rosbags`` reads and writes the bag files.
 
 Bags are rosbag2 directories (metadata version 9, as ROS 2 Jazzy writes them), sqlite3 by
 default or mcap, CDR-serialised with the Jazzy message definitions: ``ros2 bag info`` and
@@ -36,6 +36,7 @@ import numpy as np
 
 from . import contract
 from .cdr_fallback import stamp_ns
+from .cdr_templates import one_point_setpoint, stamped
 from .contract import BASE_FRAME, PLATFORM_FRAME, PLATFORM_JOINT  # noqa: F401 — re-exported
 
 #: rosbag2 metadata version of ROS 2 Jazzy.
@@ -130,22 +131,6 @@ def typestore():
     return get_typestore(Stores.ROS2_JAZZY)
 
 
-def message(msgtype: str, **fields):
-    """Make a rosbags message of type ``msgtype`` (e.g. 'geometry_msgs/msg/Vector3')."""
-    return typestore().types[msgtype](**fields)
-
-
-def header(stamp: int, frame_id: str):
-    time_msg = message('builtin_interfaces/msg/Time', sec=stamp // 10**9,
-                       nanosec=stamp % 10**9)
-    return message('std_msgs/msg/Header', stamp=time_msg, frame_id=frame_id)
-
-
-def vector3(values):
-    x, y, z = (float(v) for v in values)
-    return message('geometry_msgs/msg/Vector3', x=x, y=y, z=z)
-
-
 def serialize(msg) -> bytes:
     return bytes(typestore().serialize_cdr(msg, msg.__msgtype__))
 
@@ -165,50 +150,32 @@ class Setpoint:
     accel: np.ndarray         # (a of O_P, α)
     wrench: np.ndarray        # (force at O_P, moment about O_P) applied ON the platform
 
-    def messages(self, frame_id: str = BASE_FRAME, form: str = 'four'):
+    def messages(self, frame_id: str = BASE_FRAME, form: str = 'four') -> list:
         """
-        Return the node's input messages of this setpoint: [(topic, message)].
+        Return the node's input messages of this setpoint: [(topic, CDR bytes)].
 
-        In INPUT_TOPICS order (form 'four'), or the wrench and the setpoint message (form
-        'setpoint').
+        In INPUT_TOPICS order (form 'four'), or the wrench and the one-point setpoint
+        message (form 'setpoint'); written with the package's templates (``cdr_templates``).
         """
+        wrench = _stamped_bytes(frame_id, self.stamp, self.wrench)
         if form == 'setpoint':
-            return self._setpoint_messages(frame_id)
-        head = header(self.stamp, frame_id)
-        x, y, z = (float(v) for v in self.position)
-        qx, qy, qz, qw = (float(v) for v in self.orientation)
-        pose = message('geometry_msgs/msg/Pose',
-                       position=message('geometry_msgs/msg/Point', x=x, y=y, z=z),
-                       orientation=message('geometry_msgs/msg/Quaternion', x=qx, y=qy, z=qz,
-                                           w=qw))
-        return [
-            (TWIST_TOPIC, message(INPUT_TOPICS[TWIST_TOPIC], header=head, twist=message(
-                'geometry_msgs/msg/Twist', linear=vector3(self.twist[:3]),
-                angular=vector3(self.twist[3:])))),
-            (ACCEL_TOPIC, message(INPUT_TOPICS[ACCEL_TOPIC], header=head, accel=message(
-                'geometry_msgs/msg/Accel', linear=vector3(self.accel[:3]),
-                angular=vector3(self.accel[3:])))),
-            (WRENCH_TOPIC, message(INPUT_TOPICS[WRENCH_TOPIC], header=head, wrench=message(
-                'geometry_msgs/msg/Wrench', force=vector3(self.wrench[:3]),
-                torque=vector3(self.wrench[3:])))),
-            (POSE_TOPIC, message(INPUT_TOPICS[POSE_TOPIC], header=head, pose=pose)),
-        ]
+            template = one_point_setpoint(frame_id, [PLATFORM_JOINT])
+            fields = template.arrays
+            fields['pose'][:3], fields['pose'][3:] = self.position, self.orientation
+            fields['twist'][:], fields['accel'][:] = self.twist, self.accel
+            return [(WRENCH_TOPIC, wrench), (SETPOINT_TOPIC, template.serialized(self.stamp))]
+        return [(TWIST_TOPIC, _stamped_bytes(frame_id, self.stamp, self.twist)),
+                (ACCEL_TOPIC, _stamped_bytes(frame_id, self.stamp, self.accel)),
+                (WRENCH_TOPIC, wrench),
+                (POSE_TOPIC, _stamped_bytes(frame_id, self.stamp,
+                                            np.concatenate([self.position, self.orientation])))]
 
-    def _setpoint_messages(self, frame_id: str):
-        four = dict(self.messages(frame_id))
-        pose, accel = four[POSE_TOPIC], four[ACCEL_TOPIC].accel
-        transform = message('geometry_msgs/msg/Transform', translation=vector3(self.position),
-                            rotation=pose.pose.orientation)
-        point = message('trajectory_msgs/msg/MultiDOFJointTrajectoryPoint',
-                        transforms=[transform], velocities=[four[TWIST_TOPIC].twist],
-                        accelerations=[message('geometry_msgs/msg/Twist', linear=accel.linear,
-                                               angular=accel.angular)],
-                        time_from_start=message('builtin_interfaces/msg/Duration', sec=0,
-                                                nanosec=0))
-        return [(WRENCH_TOPIC, four[WRENCH_TOPIC]),
-                (SETPOINT_TOPIC, message(SETPOINT_INPUT_TOPICS[SETPOINT_TOPIC],
-                                         header=pose.header, joint_names=[PLATFORM_JOINT],
-                                         points=[point]))]
+
+def _stamped_bytes(frame_id: str, stamp: int, values) -> bytes:
+    """Return a PoseStamped (7 values) or Twist/Accel/WrenchStamped (6) as CDR bytes."""
+    template = stamped(frame_id, len(values))
+    template.arrays['values'][:] = values
+    return template.serialized(stamp)
 
 
 # ----- writing and reading bags ---------------------------------------------------------
@@ -262,9 +229,6 @@ class BagWriter:
                 topic, self.types[topic], typestore=typestore())
         self._writer.write(connection, timestamp, raw)
         self.counts[topic] += 1
-
-    def write_message(self, topic: str, timestamp: int, msg):
-        self.write(topic, timestamp, serialize(msg))
 
     def __exit__(self, exc_type, exc, traceback):
         try:
@@ -380,8 +344,8 @@ def make_bag(path: Path, setpoints, storage: str = 'sqlite3', custom_data=None,
         raise BagError(f'format must be one of {", ".join(BAG_FORMATS)}, got {form!r}')
     with BagWriter(path, BAG_FORMATS[form], storage, custom_data) as writer:
         for setpoint in setpoints:
-            for topic, msg in setpoint.messages(form=form):
-                writer.write_message(topic, setpoint.stamp, msg)
+            for topic, raw in setpoint.messages(form=form):
+                writer.write(topic, setpoint.stamp, raw)
     return sum(writer.counts.values())
 
 

@@ -58,6 +58,59 @@ def core_forces(condition, times=PAPER_TIMES):
     return out
 
 
+# ----- the input messages as rosbags builds them (independent of the package's templates) -----
+def message(msgtype: str, **fields):
+    return JAZZY.types[msgtype](**fields)
+
+
+def header(stamp: int, frame_id: str):
+    return message('std_msgs/msg/Header', frame_id=frame_id, stamp=message(
+        'builtin_interfaces/msg/Time', sec=stamp // 10**9, nanosec=stamp % 10**9))
+
+
+def vector3(values):
+    x, y, z = (float(v) for v in values)
+    return message('geometry_msgs/msg/Vector3', x=x, y=y, z=z)
+
+
+def reference_messages(sp: rosbag_io.Setpoint, frame_id='base', form='four'):
+    """Return a setpoint's input messages as rosbags messages: [(topic, message)]."""
+    head = header(sp.stamp, frame_id)
+    x, y, z = (float(v) for v in sp.position)
+    qx, qy, qz, qw = (float(v) for v in sp.orientation)
+    orientation = message('geometry_msgs/msg/Quaternion', x=qx, y=qy, z=qz, w=qw)
+    twist = message('geometry_msgs/msg/Twist', linear=vector3(sp.twist[:3]),
+                    angular=vector3(sp.twist[3:]))
+    accel = message('geometry_msgs/msg/Twist', linear=vector3(sp.accel[:3]),
+                    angular=vector3(sp.accel[3:]))
+    wrench = (rosbag_io.WRENCH_TOPIC, message(
+        'geometry_msgs/msg/WrenchStamped', header=head, wrench=message(
+            'geometry_msgs/msg/Wrench', force=vector3(sp.wrench[:3]),
+            torque=vector3(sp.wrench[3:]))))
+    if form == 'setpoint':
+        point = message('trajectory_msgs/msg/MultiDOFJointTrajectoryPoint',
+                        transforms=[message('geometry_msgs/msg/Transform',
+                                            translation=vector3(sp.position),
+                                            rotation=orientation)],
+                        velocities=[twist], accelerations=[accel],
+                        time_from_start=message('builtin_interfaces/msg/Duration', sec=0,
+                                                nanosec=0))
+        return [wrench, (rosbag_io.SETPOINT_TOPIC, message(
+            'trajectory_msgs/msg/MultiDOFJointTrajectory', header=head,
+            joint_names=['platform'], points=[point]))]
+    return [
+        (rosbag_io.TWIST_TOPIC, message('geometry_msgs/msg/TwistStamped', header=head,
+                                        twist=twist)),
+        (rosbag_io.ACCEL_TOPIC, message('geometry_msgs/msg/AccelStamped', header=head,
+                                        accel=message('geometry_msgs/msg/Accel',
+                                                      linear=accel.linear,
+                                                      angular=accel.angular))),
+        wrench,
+        (rosbag_io.POSE_TOPIC, message('geometry_msgs/msg/PoseStamped', header=head, pose=message(
+            'geometry_msgs/msg/Pose', position=message('geometry_msgs/msg/Point', x=x, y=y, z=z),
+            orientation=orientation)))]
+
+
 @pytest.fixture(scope='module')
 def condition3_bag(tmp_path_factory):
     path = tmp_path_factory.mktemp('bags') / 'condition3'
@@ -88,11 +141,13 @@ def test_make_bag_reads_back_with_rosbags_and_rclpy(tmp_path, storage):
         assert {c.digest for c in reader.connections} == {
             JAZZY.hash_rihs01(t) for t in rosbag_io.INPUT_TOPICS.values()}
         read = [(c.topic, timestamp, bytes(raw)) for c, timestamp, raw in reader.messages()]
-    written = {(topic, sp.stamp): msg for sp in expected for topic, msg in sp.messages()}
+    written = {(topic, sp.stamp): msg for sp in expected for topic, msg in reference_messages(sp)}
     assert len(read) == len(written) == 4 * 31
     for topic, timestamp, raw in read:
         msg = JAZZY.deserialize_cdr(raw, rosbag_io.INPUT_TOPICS[topic])
         assert msg == written[topic, timestamp]
+        # the package's templates write the bytes rosbags writes for the same message
+        assert raw == bytes(JAZZY.serialize_cdr(msg, rosbag_io.INPUT_TOPICS[topic]))
         assert rosbag_io.stamp_of_header(msg.header) == timestamp and msg.header.frame_id == 'base'
     # rclpy's type support (the standard rosbag2 tools) reads the same values
     ros_type = {'/pose_setpoint': geometry.PoseStamped, '/twist_setpoint': geometry.TwistStamped,
@@ -204,7 +259,7 @@ def test_offline_replay_follows_the_node_rules():
     (t0, p, q, v, a, w), (t1, *second) = paper_rows(3)[:2]
     first = rosbag_io.Setpoint(rosbag_io.stamp_of_time(t0), p, q, v, a, w)
     later = rosbag_io.Setpoint(rosbag_io.stamp_of_time(t1), *second)
-    messages = dict(first.messages())
+    messages = dict(reference_messages(first))
 
     def computed(outcomes):
         return [o for o in outcomes if isinstance(o, setpoints.Computed)]
@@ -219,7 +274,7 @@ def test_offline_replay_follows_the_node_rules():
         assert feed(latest, topic, messages[topic]) == []
     # no wrench yet: computed without load; the same stamp again is fine under latest
     unloaded, = computed(feed(latest, '/pose_setpoint', messages['/pose_setpoint']))
-    platform_wrench = rosbag_io.message('geometry_msgs/msg/WrenchStamped', header=rosbag_io.header(
+    platform_wrench = message('geometry_msgs/msg/WrenchStamped', header=header(
         first.stamp, 'platform'), wrench=messages['/external_wrench'].wrench)
     feed(latest, '/external_wrench', platform_wrench)
     loaded, = computed(feed(latest, '/pose_setpoint', messages['/pose_setpoint']))
@@ -229,12 +284,12 @@ def test_offline_replay_follows_the_node_rules():
                                atol=1e-9)
     assert not np.allclose(loaded.result.actuator_forces, unloaded.result.actuator_forces)
     # a pose 0.2 s after the newest twist/accel (input_timeout 0.1 s) is stale
-    late = dict(rosbag_io.Setpoint(first.stamp + 200_000_000, p, q, v, a, w).messages())
+    late = dict(reference_messages(rosbag_io.Setpoint(first.stamp + 200_000_000, p, q, v, a, w)))
     rejected, = feed(latest, '/pose_setpoint', late['/pose_setpoint'])
     assert rejected.reason == 'stale_motion' and latest.counters.rejected['stale_motion'] == 1
 
     exact = setpoints.SetpointStream(InverseDynamics(), 'exact')
-    second_messages = dict(later.messages())
+    second_messages = dict(reference_messages(later))
     assert feed(exact, '/pose_setpoint', second_messages['/pose_setpoint']) == []
     assert feed(exact, '/twist_setpoint', messages['/twist_setpoint']) == []  # other stamp
     assert feed(exact, '/twist_setpoint', second_messages['/twist_setpoint']) == []

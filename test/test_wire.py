@@ -228,16 +228,18 @@ def test_malformed_messages_are_still_rejected_and_counted_offline(bags, tmp_pat
 
 
 def test_decode_without_a_fallback_refuses_other_encapsulations():
-    msg = rosbag_io.Setpoint(rosbag_io.stamp_of_time(0.0), np.zeros(3), np.array([0, 0, 0, 1.]),
-                             np.zeros(6), np.zeros(6), np.zeros(6)).messages()[-1][1]
-    be = bytes(rosbag_io.typestore().serialize_cdr(msg, msg.__msgtype__, little_endian=False))
+    le = rosbag_io.Setpoint(rosbag_io.stamp_of_time(0.0), np.zeros(3), np.array([0, 0, 0, 1.]),
+                            np.zeros(6), np.zeros(6), np.zeros(6)).messages()[-1][1]
+    be = bytes(rosbag_io.typestore().serialize_cdr(
+        rosbag_io.deserialize(le, contract.POSE_STAMPED), contract.POSE_STAMPED,
+        little_endian=False))
     with pytest.raises(cdr.CdrError, match='not little-endian plain CDR'):
         cdr.decode('pose', be)
     seen = []
     fallback = cdr_fallback.Fallback(
         lambda kind, raw: rosbag_io.deserialize(raw, contract.INPUTS[kind].msgtype), seen.append)
     for _ in range(3):
-        assert cdr.decode('pose', be, fallback) == cdr.decode('pose', rosbag_io.serialize(msg))
+        assert cdr.decode('pose', be, fallback) == cdr.decode('pose', le)
     assert len(seen) == 1 and fallback.used == 3
     with pytest.raises(cdr.CdrError, match='CDR2_LE message not readable'):
         cdr.decode('pose', b'\x00\x07' + be[2:], fallback)   # rosbags reads no XCDR2
