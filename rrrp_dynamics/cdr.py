@@ -110,6 +110,7 @@ class CdrError(ValueError):
 
 #: Encapsulation ids (RTPS 2.5 §10.5) that are CDR but not this module's CDR_LE (0x0001):
 #: CDR_BE, PL_CDR_BE/LE, CDR2_BE/LE, D_CDR2_BE/LE, PL_CDR2_BE/LE.  They go to the fallback.
+_CDR_LE = b'\x00\x01'
 OTHER_ENCAPSULATIONS = {0x00: 'CDR_BE', 0x02: 'PL_CDR_BE', 0x03: 'PL_CDR_LE',
                         0x06: 'CDR2_BE', 0x07: 'CDR2_LE', 0x08: 'D_CDR2_BE',
                         0x09: 'D_CDR2_LE', 0x0a: 'PL_CDR2_BE', 0x0b: 'PL_CDR2_LE'}
@@ -125,9 +126,9 @@ def decode(kind: str, buf, fallback=None):
     ``cdr_fallback.Fallback``: the public deserialiser, warning once); whatever it cannot
     read is a CdrError too, as is a buffer that is not CDR at all.
     """
+    if buf[:2] == _CDR_LE:
+        return DECODERS[kind](buf)
     if len(buf) >= 4 and buf[0] == 0:
-        if buf[1] == 1:
-            return DECODERS[kind](buf)
         name = OTHER_ENCAPSULATIONS.get(buf[1])
         if name is not None and fallback is not None:
             try:

@@ -47,6 +47,7 @@ the bag tools.
 from __future__ import annotations
 
 import contextlib
+import functools
 import math
 import re
 import signal
@@ -96,13 +97,10 @@ CDR_FALLBACK = Fallback(lambda kind, raw: deserialize_message(raw, _MESSAGE_TYPE
                         lambda text: rclpy.logging.get_logger(NODE_NAME).warning(text))
 
 
-def _decoder(kind):
-    """Return the node's decoder of input ``kind``: cdr.decode with rclpy's fallback."""
-    return lambda raw: cdr.decode(kind, raw, CDR_FALLBACK)
-
-
-#: Inputs: the stream's method, the decoder and the topic, in subscription order.
-INPUTS = {kind: (topic.name, _decoder(kind), _MESSAGE_TYPES[kind])
+#: Inputs: the stream's method, the decoder (cdr.decode with rclpy's fallback) and the
+#: topic, in subscription order.
+INPUTS = {kind: (topic.name, functools.partial(cdr.decode, kind, fallback=CDR_FALLBACK),
+                 _MESSAGE_TYPES[kind])
           for kind, topic in INPUT_TOPICS.items()}
 
 _NS = NS
