@@ -59,14 +59,6 @@ class Topic:
         """Return the topic's name in a bag (absolute, in the root namespace)."""
         return '/' + self.name.lstrip('/')
 
-    @property
-    def package(self) -> str:
-        return self.msgtype.split('/')[0]
-
-    @property
-    def type_name(self) -> str:
-        return self.msgtype.split('/')[-1]
-
 
 # ----- inputs ------------------------------------------------------------------------------
 #: The input topics by kind (the stream's method), in the order the node subscribes them and
@@ -125,8 +117,9 @@ SETPOINT_OUTPUTS = (FORCES, EFFORTS, MOTOR_EFFORTS, MOTOR_CURRENTS, JOINT_STATES
 #: The names a JointState or JointTrajectory output carries.
 JOINT_NAMES = {EFFORTS.name: ACTUATOR_NAMES, MOTOR_EFFORTS.name: MOTOR_NAMES,
                JOINT_STATES.name: JOINT_STATE_NAMES, TRAJECTORY.name: ACTUATOR_NAMES}
-#: Which arrays each output carries: message field → the result's array (the names of
-#: ``outputs.result_arrays``: q4 etc. are the actuated joint's column, legs 1..6).
+#: Which arrays each output carries: message field → the result's array, by the names
+#: ``outputs`` takes them under (q4, qd4, qdd4: the actuated joint's column, legs 1..6;
+#: q, qd: all 36 joints, leg by leg; motor_*: the drive's, legs 1..6).
 #: Float64MultiArray: one dimension (LEG_LABEL, 6, 6), no header; JointState: JOINT_NAMES,
 #: frame_id '' (joint_states' effort empty); WrenchStamped: frame_id of WRENCH_FRAMES;
 #: JointTrajectory: frame_id '', JOINT_NAMES, a point per trajectory point with its

@@ -50,26 +50,32 @@ class OutputMessages:
     """
 
     def __init__(self):
-        self._templates = {FORCES.name: float64_multi_array(LEG_LABEL, N_LEGS),
-                           MOTOR_CURRENTS.name: float64_multi_array(LEG_LABEL, N_LEGS)}
+        templates = {FORCES.name: float64_multi_array(LEG_LABEL, N_LEGS),
+                     MOTOR_CURRENTS.name: float64_multi_array(LEG_LABEL, N_LEGS)}
         for topic in (EFFORTS, MOTOR_EFFORTS, JOINT_STATES):
-            self._templates[topic.name] = joint_state(JOINT_NAMES[topic.name],
-                                                      effort='effort' in LAYOUTS[topic.name])
+            templates[topic.name] = joint_state(JOINT_NAMES[topic.name],
+                                                effort='effort' in LAYOUTS[topic.name])
+        #: topic name -> (template, [(its field's array, the result's array)], stamped)
+        self._writers = {
+            name: (template, [(template.arrays[field], _SETPOINT_ARRAYS[array])
+                              for field, array in LAYOUTS[name].items()],
+                   name not in _UNSTAMPED)
+            for name, template in templates.items()}
         self._wrenches = WrenchStampedMessages(WRENCH_FRAMES)
+        (array,) = LAYOUTS['joint_wrenches'].values()
+        self._wrench_rows = _SETPOINT_ARRAYS[array]
         self._trajectory = JointTrajectoryMessage(JOINT_NAMES[TRAJECTORY.name])
 
     def encode(self, topic, stamp: int, result) -> bytes:
         """Return the bytes of one output ``topic`` (a contract Topic) of a DynamicsResult."""
-        template = self._templates[topic.name]
-        fields = template.arrays
-        for field, array in LAYOUTS[topic.name].items():
-            fields[field][:] = _SETPOINT_ARRAYS[array](result)
-        return template.serialized(None if topic.name in _UNSTAMPED else stamp)
+        template, fields, stamped = self._writers[topic.name]
+        for target, array in fields:
+            target[:] = array(result)
+        return template.serialized(stamp if stamped else None)
 
     def joint_wrenches(self, stamp: int, result) -> list:
         """Return the 30 joint-wrench messages (JOINT_WRENCHES order) of a DynamicsResult."""
-        (array,) = LAYOUTS['joint_wrenches'].values()
-        return self._wrenches.serialized(stamp, _SETPOINT_ARRAYS[array](result))
+        return self._wrenches.serialized(stamp, self._wrench_rows(result))
 
     def setpoint(self, stamp: int, result, joint_states: bool = True,
                  joint_wrenches: bool = True) -> list:

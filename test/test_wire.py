@@ -88,9 +88,12 @@ def test_the_contract_is_the_only_list_of_names():
     assert rosbag_io.OUTPUT_TOPICS['/joint_wrenches/leg2/joint4'] == contract.WRENCH_STAMPED
     assert list(rosbag_io.ALL_INPUT_TOPICS) == [f'/{t.name}' for t in contract.INPUTS.values()]
     assert list(rosbag_io.INPUT_TOPICS)[-1] == '/pose_setpoint'
-    # the layouts name only arrays of their outputs' messages
+    # the layouts name only arrays the encoder knows (a trajectory's of a BatchResult)
+    from rrrp_dynamics import outputs
     for topic, fields in contract.LAYOUTS.items():
-        assert fields and all(isinstance(v, str) for v in fields.values()), topic
+        known = (outputs._TRAJECTORY_ARRAYS if topic == contract.TRAJECTORY.name
+                 else outputs._SETPOINT_ARRAYS)
+        assert fields and set(fields.values()) <= known.keys(), topic
     # no package module but the contract spells a topic, a message type or the names
     spelled = ("'accel_setpoint'", "'external_wrench'", "'actuator_efforts'", "'/diagnostics'",
                "'geometry_msgs/msg/PoseStamped'", "_actuator'", "'leg{j}_joint{i}'")
@@ -245,3 +248,24 @@ def test_decode_without_a_fallback_refuses_other_encapsulations():
         cdr.decode('pose', b'\x00\x07' + be[2:], fallback)   # rosbags reads no XCDR2
     with pytest.raises(cdr.CdrError, match='nor another CDR'):
         cdr.decode('pose', b'\x01\x00' + be[2:], fallback)
+
+
+def test_the_trajectory_output_carries_its_layout():
+    """feedforward_trajectory of a BatchResult: rosbags' bytes, the contract's arrays."""
+    from rrrp_dynamics.outputs import OutputMessages
+    from rrrp_dynamics.trajectory import paper_condition
+    states = [state for _, state, _, _ in paper_condition(3, [0.0, 0.5, 1.0])]
+    result = InverseDynamics().solve_batch(
+        np.array([s.position for s in states]), np.array([s.rotation for s in states]),
+        np.array([s.twist for s in states]), np.array([s.accel for s in states]), None)
+    times = np.array([[0, 0], [0, 500_000_000], [1, 0]])
+    raw = OutputMessages().trajectory(1_700_000_000_000_000_007, result, times)
+    msg = rosbag_io.deserialize(raw, contract.JOINT_TRAJECTORY)
+    assert raw == rosbag_io.serialize(msg)
+    assert list(msg.joint_names) == list(contract.ACTUATOR_NAMES) and msg.header.frame_id == ''
+    assert (msg.header.stamp.sec, msg.header.stamp.nanosec) == (1_700_000_000, 7)
+    for k, point in enumerate(msg.points):
+        np.testing.assert_array_equal(point.positions, result.q[k, :, 3])
+        np.testing.assert_array_equal(point.accelerations, result.qdd[k, :, 3])
+        np.testing.assert_array_equal(point.effort, result.actuator_forces[k])
+        assert (point.time_from_start.sec, point.time_from_start.nanosec) == tuple(times[k])
