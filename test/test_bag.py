@@ -24,8 +24,8 @@ pytest.importorskip('rosbags', reason=installed.ROSBAGS_MISSING)
 
 from rosbags.rosbag2 import Reader  # noqa: E402
 from rosbags.typesys import get_typestore, Stores  # noqa: E402
-from rrrp_dynamics import (cli, compare, csv_io, live_replay, plot, replay,  # noqa: E402
-                           rosbag_io, setpoints)
+from rrrp_dynamics import (cli, compare, csv_io, live_replay, plot,  # noqa: E402
+                           readiness, replay, rosbag_io, setpoints)
 from rrrp_dynamics.dynamics import InverseDynamics, JOINT_NUMBERS  # noqa: E402
 from rrrp_dynamics.rotation import matrix_to_quaternion, quaternion_to_matrix  # noqa: E402
 from rrrp_dynamics.trajectory import paper_condition, PAPER_TIMES  # noqa: E402
@@ -388,7 +388,7 @@ def live_node(ros_environment, tmp_path_factory):
                                    stdout=stream, stderr=subprocess.STDOUT,
                                    env={**os.environ, **ROS_ENV})
     try:                        # its own readiness first (a first start compiles), then DDS
-        live_replay.wait_for_ready_line(log, process, live_replay.READY_TIMEOUT)
+        readiness.wait_for_ready_line(log, process, readiness.READY_TIMEOUT)
     except BaseException:
         process.kill()
         process.wait()

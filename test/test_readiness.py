@@ -1,9 +1,10 @@
 """
-Wait for a started node's own readiness, not for a fixed time (issue 18, part 3).
+Wait for a started node's own readiness, not for a fixed time.
 
-``live_replay.wait_for_ready_line`` and the demo's use of it, with fake nodes: small Python
-processes that print a few lines and then the node's ready line, or never, or die.  Fast: no
-kernel is compiled and no DDS is involved (the demo's node dies before it would be).
+``readiness.wait_for_ready_line`` (re-exported by ``live_replay``) and the demo's use of it,
+with fake nodes: small Python processes that print a few lines and then the node's ready
+line, or never, or die.  Fast: no kernel is compiled and no DDS is involved (the demo's
+node dies before it would be).
 """
 from __future__ import annotations
 
@@ -14,8 +15,8 @@ import time
 
 from domains import module_domain
 import pytest
-from rrrp_dynamics import live_replay
-from rrrp_dynamics.live_replay import NodeStartError, READY_MARK, wait_for_ready_line
+from rrrp_dynamics import live_replay, readiness
+from rrrp_dynamics.readiness import NodeStartError, READY_MARK, wait_for_ready_line
 
 DOMAIN_ID = module_domain(54)
 READY_LINE = '[INFO] [0.0] [inverse_dynamics_node]: ready: model x'
@@ -163,7 +164,7 @@ def _dying_demo(tmp_path, monkeypatch, script, **options):
     monkeypatch.setenv('ROS_DOMAIN_ID', str(DOMAIN_ID))
     monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     started_at = time.monotonic()
-    with pytest.raises(live_replay.BagError) as raised:
+    with pytest.raises(readiness.BagError) as raised:
         demo.run_demo(tmp_path / 'results', command=[sys.executable, '-u', '-c',
                                                      textwrap.dedent(script)], **options)
     return str(raised.value), time.monotonic() - started_at
@@ -219,6 +220,13 @@ def test_the_demo_names_its_ready_limit(tmp_path, monkeypatch, capsys):
 
 def test_the_demo_refuses_a_ready_timeout_that_is_not_positive(tmp_path):
     from rrrp_dynamics import demo
-    with pytest.raises(live_replay.BagError, match='--ready-timeout must be > 0 s, got 0'):
+    with pytest.raises(readiness.BagError, match='--ready-timeout must be > 0 s, got 0'):
         demo.run_demo(tmp_path / 'results', ready_timeout=0)
     assert not (tmp_path / 'results').exists()
+
+
+def test_live_replay_gives_the_same_wait():
+    """Benches and helpers import the wait from live_replay: the very same objects."""
+    for name in ('wait_for_ready_line', 'NodeStartError', 'READY_MARK', 'READY_TIMEOUT',
+                 'exit_status', 'quote_tail', 'last_lines'):
+        assert getattr(live_replay, name) is getattr(readiness, name), name
