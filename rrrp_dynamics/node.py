@@ -28,10 +28,8 @@ Topics (relative names: namespaces and remapping apply)::
 
 Inputs are subscribed raw and decoded from their CDR bytes (``cdr``); outputs are published
 pre-serialised: the same standard messages on the wire, without rclpy's conversions.
-Trajectories (N ≠ 1 points) are computed on a worker thread (``trajectory_worker``) so that
-single setpoints keep flowing; every count lives in the stream's ``counters``, the
-/diagnostics report is made by ``diagnostics`` (without ROS), the parameters are
-``node_parameters``'s, the console script ``node_main``'s.
+Trajectories run on a worker thread (``trajectory_worker``); counts live in the stream's
+``counters``; ``diagnostics`` makes the report, ``node_main`` is the console script.
 
 Rejection reasons, checked in this order (the first failing check names the reason):
 ``wrong_frame``, ``non_finite``, ``bad_quaternion`` of the pose; ``stamp_regression`` /
@@ -50,20 +48,30 @@ Beside the tools: imports rclpy, ``node_parameters`` and the core (``errors``, `
 """
 from __future__ import annotations
 
+import functools
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import AccelStamped, PoseStamped, TwistStamped, WrenchStamped
 import numpy as np
+import rclpy
 from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory, MultiDOFJointTrajectory
 
 from . import cdr
 from . import kernel_cache
+from .cdr_fallback import Fallback
+from .contract import (ACTUATOR_NAMES, CORE_REASONS, DEFAULT_INPUT_TIMEOUT,  # noqa: F401
+                       DEFAULT_MAX_TRAJECTORY_POINTS, INPUTS as INPUT_TOPICS, JOINT_STATE_NAMES,
+                       MISSING_MOTION_POLICIES, MOTOR_NAMES, NODE_NAME, NODE_REASONS, NS,
+                       RECEIVED, REJECT_REASONS, STREAM_REASONS, SYNC_POLICIES,
+                       TRAJECTORY_REASONS, TRAJECTORY_REJECT_REASONS, WRENCH_JOINTS)
+from .contract import PLATFORM_JOINT as DEFAULT_PLATFORM_JOINT  # noqa: F401
 from .diagnostics import counter_values, DiagnosticsReport, drive_summary, NodeStats
 from .dynamics import InverseDynamics, warm_up
 from .errors import ModelError
@@ -72,30 +80,23 @@ from .model import default_model, load_model, N_LEGS
 from .node_parameters import (declare_parameters, PARAMETERS,  # noqa: F401 (re-exported)
                               StartupError, validate_parameters, warn_unknown_overrides)
 from .node_profile import stage_timing_hook
-from .setpoints import (ACTUATOR_NAMES, Computed, JOINT_STATE_NAMES, MOTOR_NAMES, NS,
-                        SetpointStream, STREAM_REASONS, TRAJECTORY_REASONS, TrajectoryComputed,
-                        WRENCH_JOINTS)
-from .trajectory_worker import SUPERSEDED, TrajectoryWorker, WORKER_REASONS
+from .setpoints import Computed, SetpointStream, TrajectoryComputed
+from .trajectory_worker import SUPERSEDED, TrajectoryWorker
 
-NODE_NAME = 'inverse_dynamics_node'
-#: Reasons the node itself rejects a setpoint for, beyond the stream's (setpoints.py).
-NODE_REASONS = ('non_finite_result', 'internal_error')
-#: Reasons the core (SetpointError.reason) rejects a setpoint for.
-CORE_REASONS = ('bad_input', 'ik_not_converged', 'stroke_limit', 'leg_singularity',
-                'platform_singularity', 'solver_not_converged', 'force_limit', 'torque_limit')
-#: Every reason, each shown in /diagnostics as ``rejected.<reason>`` (even when 0).
-REJECT_REASONS = STREAM_REASONS + CORE_REASONS + NODE_REASONS
-#: The inputs counted as received.<input>: a setpoint message of one point is a 'setpoint',
-#: of N ≠ 1 points a 'trajectory'.
-RECEIVED = ('pose', 'twist', 'accel', 'wrench', 'setpoint', 'trajectory')
-#: Every reason a trajectory is rejected for: ``trajectory_rejected.<reason>``.
-TRAJECTORY_REJECT_REASONS = TRAJECTORY_REASONS + REJECT_REASONS
-#: Inputs: the stream's method, the CDR decoder and the topic, in subscription order.
-INPUTS = {'twist': ('twist_setpoint', cdr.twist_stamped, TwistStamped),
-          'accel': ('accel_setpoint', cdr.accel_stamped, AccelStamped),
-          'wrench': ('external_wrench', cdr.wrench_stamped, WrenchStamped),
-          'setpoint': ('setpoint', cdr.multi_dof_joint_trajectory, MultiDOFJointTrajectory),
-          'pose': ('pose_setpoint', cdr.pose_stamped, PoseStamped)}
+#: The ROS message class of each input (contract.INPUTS), for the subscriptions and the
+#: CDR fallback.
+_MESSAGE_TYPES = {'twist': TwistStamped, 'accel': AccelStamped, 'wrench': WrenchStamped,
+                  'setpoint': MultiDOFJointTrajectory, 'pose': PoseStamped}
+#: cdr.decode's fallback in the node: rclpy's deserialiser (one warning a process).
+CDR_FALLBACK = Fallback(lambda kind, raw: deserialize_message(raw, _MESSAGE_TYPES[kind]),
+                        lambda text: rclpy.logging.get_logger(NODE_NAME).warning(text))
+
+
+#: Inputs: the stream's method, the decoder (cdr.decode with rclpy's fallback) and the
+#: topic, in subscription order.
+INPUTS = {kind: (topic.name, functools.partial(cdr.decode, kind, fallback=CDR_FALLBACK),
+                 _MESSAGE_TYPES[kind])
+          for kind, topic in INPUT_TOPICS.items()}
 
 _NS = NS
 #: No QoS-event handlers on the outputs: rclpy gives every publisher two by default
@@ -312,8 +313,8 @@ class InverseDynamicsNode(Node):
 
     @staticmethod
     def _counts(snapshot: dict) -> dict:
-        return counter_values(snapshot, REJECT_REASONS, TRAJECTORY_REJECT_REASONS + WORKER_REASONS,
-                              RECEIVED, tuple(INPUTS))
+        return counter_values(snapshot, REJECT_REASONS, TRAJECTORY_REJECT_REASONS, RECEIVED,
+                              tuple(INPUTS))
 
     # ----- input callbacks: CDR bytes → the stream → outcomes ---------------------------------
     def _feed(self, method, decode, data, kind):

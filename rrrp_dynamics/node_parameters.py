@@ -6,7 +6,7 @@ lists the same, doc/node.md describes them); ``parameter_problem`` says what a r
 type descriptor cannot (one of a list, finite, a frame id), at start-up and when set.
 
 Beside the node: imports rcl_interfaces (its descriptors), rclpy's ParameterException and the
-core's names of policies, formulations and solvers (``setpoints``, ``dynamics``).
+core's names of policies, formulations and solvers (``contract``, ``dynamics``).
 """
 from __future__ import annotations
 
@@ -17,10 +17,10 @@ from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescr
                                 ParameterType, SetParametersResult)
 from rclpy.exceptions import ParameterException
 
+from .contract import (DEFAULT_INPUT_TIMEOUT, DEFAULT_MAX_TRAJECTORY_POINTS,
+                       MISSING_MOTION_POLICIES, PLATFORM_JOINT, SYNC_POLICIES)
 from .dynamics import FORMULATIONS, SOLVERS
 from .kinematics import SINGULARITY_CONDITION
-from .setpoints import (DEFAULT_INPUT_TIMEOUT, DEFAULT_MAX_TRAJECTORY_POINTS,
-                        DEFAULT_PLATFORM_JOINT, MISSING_MOTION_POLICIES, SYNC_POLICIES)
 
 
 class StartupError(Exception):
@@ -101,7 +101,7 @@ PARAMETERS = {
         'Diagnostics WARN when the last leg or platform condition number exceeds this (the '
         f'core rejects beyond {SINGULARITY_CONDITION:g}).', _range(1.0, SINGULARITY_CONDITION)),
     'platform_joint_name': (
-        DEFAULT_PLATFORM_JOINT, ParameterType.PARAMETER_STRING, True,
+        PLATFORM_JOINT, ParameterType.PARAMETER_STRING, True,
         'The one joint name of a setpoint message (its joint_names must be [this]).', {}),
     'max_trajectory_points': (
         DEFAULT_MAX_TRAJECTORY_POINTS, ParameterType.PARAMETER_INTEGER, False,

@@ -7,20 +7,22 @@ under one reason, counted in one ``counters.StreamCounters``.  The checks are
 ``stream_checks``'s, the buffers of sync_policy exact ``stream_exact``'s, trajectories
 ``stream_trajectory``'s.
 
-Core (no ROS): imports ``setpoints``, ``stream_checks``, ``stream_exact``,
-``stream_trajectory``, ``outcomes``, ``counters``, ``dynamics``, ``errors``.
+Core (no ROS): imports ``contract``, ``cdr`` (the input types), ``setpoints``,
+``stream_checks``, ``stream_exact``, ``stream_trajectory``, ``outcomes``, ``counters``,
+``dynamics``, ``errors``.
 """
 from __future__ import annotations
 
 import math
 
+from .cdr import Input, MultiDOFInput
+from .contract import (DEFAULT_INPUT_TIMEOUT, DEFAULT_MAX_TRAJECTORY_POINTS,
+                       MISSING_MOTION_POLICIES, NS, PLATFORM_JOINT, SYNC_POLICIES)
 from .counters import StreamCounters
 from .dynamics import InverseDynamics
 from .errors import SetpointError
 from .outcomes import Computed, Rejected
-from .setpoints import (DEFAULT_INPUT_TIMEOUT, DEFAULT_MAX_TRAJECTORY_POINTS,
-                        DEFAULT_PLATFORM_JOINT, EXACT_BUFFER_LIMIT, Input,
-                        MISSING_MOTION_POLICIES, MultiDOFInput, NS, SYNC_POLICIES)
+from .setpoints import EXACT_BUFFER_LIMIT
 from .stream_checks import check_frame, check_message, motion_vector, pose_values, wrench_vector
 from .stream_exact import ExactBuffers
 from .stream_trajectory import TrajectoryRequest
@@ -32,7 +34,7 @@ class SetpointStream:
     def __init__(self, dynamics: InverseDynamics, sync_policy: str = 'latest',
                  missing_motion: str = 'reject', input_timeout: float = DEFAULT_INPUT_TIMEOUT,
                  base_frame: str = 'base', platform_frame: str = 'platform',
-                 platform_joint: str = DEFAULT_PLATFORM_JOINT,
+                 platform_joint: str = PLATFORM_JOINT,
                  max_trajectory_points: int = DEFAULT_MAX_TRAJECTORY_POINTS):
         self.dynamics = dynamics
         self.base_frame, self.platform_frame = base_frame, platform_frame

@@ -5,7 +5,7 @@ Pure functions of an input and the settings they need, shared by the single setp
 (``stream``) and the trajectories (``stream_trajectory``, which runs them on the node's
 worker thread with the settings taken when the trajectory arrived).
 
-Core (no ROS): imports ``setpoints`` (the input types), ``errors``, ``rotation``.
+Core (no ROS): imports ``cdr`` (the input types), ``contract``, ``errors``, ``rotation``.
 """
 from __future__ import annotations
 
@@ -13,9 +13,10 @@ import math
 
 import numpy as np
 
+from .cdr import Input, MultiDOFInput
+from .contract import NS
 from .errors import SetpointError
 from .rotation import QUATERNION_NORM_TOLERANCE, quaternion_to_matrix
-from .setpoints import Input, MultiDOFInput, NS
 
 
 def check_frame(frame_id: str, base_frame: str, what: str):

@@ -9,7 +9,7 @@ newest wrench (its age taken at header.stamp) for every point, and the whole tra
 computed in one batch on the trajectories' own core, or rejected under one reason naming
 the first bad point (``TRAJECTORY_REASONS`` beyond the setpoint's).
 
-Core (no ROS): imports ``setpoints``, ``stream_checks``, ``outcomes``, ``counters``,
+Core (no ROS): imports ``cdr``, ``contract``, ``stream_checks``, ``outcomes``, ``counters``,
 ``dynamics``, ``errors``, ``rotation``.
 """
 from __future__ import annotations
@@ -19,12 +19,13 @@ from typing import Callable
 
 import numpy as np
 
+from .cdr import Input, MultiDOFInput
+from .contract import NS
 from .counters import StreamCounters
 from .dynamics import InverseDynamics
 from .errors import SetpointError
 from .outcomes import Rejected, TrajectoryComputed
 from .rotation import quaternion_to_matrix
-from .setpoints import Input, MultiDOFInput, NS
 from .stream_checks import (bad_norms, check_message, non_finite_rows, point, pose_values,
                             wrench_vector)
 

@@ -9,17 +9,14 @@ computed at a time, in the order they arrived (as an offline replay computes the
 WAITING_LIMIT wait, and beyond that the oldest waiting one is given up (``superseded``): a
 newer plan replaces an older one that has not started.
 
-Beside the node (no ROS): imports nothing of the package.
+Beside the node (no ROS): imports ``contract`` (its reason, ``superseded``).
 """
 from __future__ import annotations
 
 from collections import deque
 import threading
 
-#: The reason a trajectory given up for a newer one is rejected for.
-SUPERSEDED = 'superseded'
-#: Every reason the worker rejects a trajectory for (beside the stream's and the node's).
-WORKER_REASONS = (SUPERSEDED,)
+from .contract import SUPERSEDED, WORKER_REASONS  # noqa: F401 (the worker's reasons)
 #: Trajectories that may wait while one is computed (each holds its message's arrays).
 WAITING_LIMIT = 10
 
