@@ -28,13 +28,17 @@ from rrrp_dynamics.dynamics import InverseDynamics, JOINT_NUMBERS  # noqa: E402
 PACKAGE = Path(__file__).resolve().parent.parent / 'rrrp_dynamics'
 #: Error classes whose ``reason`` is not a setpoint's (start-up, the base class).
 NOT_SETPOINT_ERRORS = {'RrrpError', 'ModelError'}
-#: Calls whose first string argument (after a stamp) is a reason.
-REJECT_CALLS = {'_reject', '_reject_trajectory'}
+#: Calls whose first string argument (after a stamp) is a reason: the stream's and the
+#: node's, and the counters' (counters.StreamCounters).
+REJECT_CALLS = {'_reject', '_reject_trajectory', '_note_rejected', 'reject',
+                'reject_trajectory'}
 
 
 def _literal(node):
     """Return a reason-like string literal (snake_case, no spaces), else None."""
     text = node.value if isinstance(node, ast.Constant) else None
+    if isinstance(node, ast.Name) and node.id.isupper():     # a reason named in the contract
+        text = getattr(contract, node.id, None)
     return text if isinstance(text, str) and re.fullmatch(r'[a-z]+(_[a-z]+)*', text) else None
 
 
@@ -76,7 +80,7 @@ def test_every_reason_the_code_can_emit_is_in_the_contract():
     assert set(contract.TRAJECTORY_REJECT_REASONS) <= emitted.keys(), \
         set(contract.TRAJECTORY_REJECT_REASONS) - emitted.keys()
     lists = (contract.STREAM_REASONS, contract.CORE_REASONS, contract.NODE_REASONS,
-             contract.TRAJECTORY_REASONS)
+             contract.TRAJECTORY_REASONS, contract.WORKER_REASONS)
     assert sum(map(len, lists)) == len(set().union(*lists))       # each in one list
 
 
