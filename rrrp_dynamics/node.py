@@ -43,8 +43,8 @@ and zero or one velocity and acceleration); an undecodable message is
 ``malformed_message``.  See doc/node.md for the full contract.
 
 Beside the tools: imports rclpy, ``node_parameters`` and the core (``errors``, ``model``,
-``kinematics``, ``dynamics``, ``setpoints``, ``cdr``, ``diagnostics``, ``trajectory_worker``,
-``node_profile``), never the command line or the bag tools.
+``dynamics``, ``setpoints``, ``contract``, ``cdr``, ``outputs``, ``diagnostics``,
+``trajectory_worker``, ``node_profile``), never the command line or the bag tools.
 """
 from __future__ import annotations
 
@@ -67,19 +67,21 @@ from . import cdr
 from . import kernel_cache
 from .cdr_fallback import Fallback
 from .contract import (ACTUATOR_NAMES, CORE_REASONS, DEFAULT_INPUT_TIMEOUT,  # noqa: F401
-                       DEFAULT_MAX_TRAJECTORY_POINTS, INPUTS as INPUT_TOPICS, JOINT_STATE_NAMES,
-                       MISSING_MOTION_POLICIES, MOTOR_NAMES, NODE_NAME, NODE_REASONS, NS,
-                       RECEIVED, REJECT_REASONS, STREAM_REASONS, SYNC_POLICIES,
-                       TRAJECTORY_REASONS, TRAJECTORY_REJECT_REASONS, WRENCH_JOINTS)
+                       DEFAULT_MAX_TRAJECTORY_POINTS, DIAGNOSTICS, EFFORTS, FORCES,
+                       INPUTS as INPUT_TOPICS, JOINT_STATE_NAMES, JOINT_STATES, JOINT_WRENCHES,
+                       MISSING_MOTION_POLICIES, MOTOR_CURRENTS, MOTOR_EFFORTS, MOTOR_NAMES,
+                       NODE_NAME, NODE_REASONS, NS, RECEIVED, REJECT_REASONS, STREAM_REASONS,
+                       SYNC_POLICIES, TRAJECTORY, TRAJECTORY_REASONS,
+                       TRAJECTORY_REJECT_REASONS, WRENCH_JOINTS)
 from .contract import PLATFORM_JOINT as DEFAULT_PLATFORM_JOINT  # noqa: F401
 from .diagnostics import counter_values, DiagnosticsReport, drive_summary, NodeStats
 from .dynamics import InverseDynamics, warm_up
 from .errors import ModelError
-from .kinematics import ACTUATED_JOINT
-from .model import default_model, load_model, N_LEGS
+from .model import default_model, load_model
 from .node_parameters import (declare_parameters, PARAMETERS,  # noqa: F401 (re-exported)
                               StartupError, validate_parameters, warn_unknown_overrides)
 from .node_profile import stage_timing_hook
+from .outputs import OutputMessages
 from .setpoints import Computed, SetpointStream, TrajectoryComputed
 from .trajectory_worker import SUPERSEDED, TrajectoryWorker
 
@@ -164,23 +166,22 @@ class InverseDynamicsNode(Node):
         self._qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
                                reliability=ReliabilityPolicy.RELIABLE,
                                durability=DurabilityPolicy.VOLATILE)
-        self._pub_forces = self._output(Float64MultiArray, 'actuator_forces')
-        self._pub_efforts = self._output(JointState, 'actuator_efforts')
+        self._pub_forces = self._output(Float64MultiArray, FORCES)
+        self._pub_efforts = self._output(JointState, EFFORTS)
         self._create_motor_publishers()
         self._pub_states = None
         if self._publish_states:
-            self._pub_states = self._output(JointState, 'joint_states')
+            self._pub_states = self._output(JointState, JOINT_STATES)
         self._wrench_pubs = None
         if params['publish_joint_wrenches']:
             self._create_wrench_publishers()
-        self._pub_trajectory = self._output(JointTrajectory, 'feedforward_trajectory')
-        self._pub_diag = self._output(DiagnosticArray, '/diagnostics')
+        self._pub_trajectory = self._output(JointTrajectory, TRAJECTORY)
+        self._pub_diag = self._output(DiagnosticArray, DIAGNOSTICS)
 
-        # The output messages, pre-serialised: their values are written into CDR templates.
-        self._forces_msg = cdr.float64_multi_array('leg', N_LEGS)
-        self._efforts_msg = cdr.joint_state(ACTUATOR_NAMES)
-        self._states_msg = cdr.joint_state(JOINT_STATE_NAMES, effort=False)
-        self._trajectory_msg = cdr.JointTrajectoryMessage(ACTUATOR_NAMES)
+        # The output messages, pre-serialised (outputs: the offline replay's encoder too); the
+        # worker has its own, since a template is rewritten in place for each message.
+        self._outputs = OutputMessages()
+        self._trajectory_outputs = OutputMessages()
 
         # A first start after an install that did not compile them compiles the kernels:
         # say so, and how long it takes, before the node goes quiet for it.
@@ -231,7 +232,7 @@ class InverseDynamicsNode(Node):
             elif name == 'publish_joint_states':
                 self._publish_states = bool(value)
                 if value and self._pub_states is None:
-                    self._pub_states = self._output(JointState, 'joint_states')
+                    self._pub_states = self._output(JointState, JOINT_STATES)
             elif name == 'publish_joint_wrenches':
                 if value and self._wrench_pubs is None:
                     self._create_wrench_publishers()
@@ -249,7 +250,7 @@ class InverseDynamicsNode(Node):
                                       "'exact'")
 
     def _output(self, msg_type, topic):
-        return self.create_publisher(msg_type, topic, self._qos,
+        return self.create_publisher(msg_type, topic.name, self._qos,
                                      event_callbacks=_NO_EVENT_HANDLERS)
 
     def _create_motor_publishers(self):
@@ -257,29 +258,12 @@ class InverseDynamicsNode(Node):
         self._pub_motor = self._pub_currents = None
         if self._drive is None:
             return
-        self._pub_motor = self._output(JointState, 'motor_efforts')
-        self._motor_msg = cdr.joint_state(MOTOR_NAMES)
+        self._pub_motor = self._output(JointState, MOTOR_EFFORTS)
         if self._drive.torque_constant is not None:
-            self._pub_currents = self._output(Float64MultiArray, 'motor_currents')
-            self._currents_msg = cdr.float64_multi_array('leg', N_LEGS)
-
-    def _publish_motor(self, stamp_ns, motor):
-        if self._pub_motor.get_subscription_count():
-            message = self._motor_msg
-            fields = message.arrays
-            fields['position'][:] = motor.angle
-            fields['velocity'][:] = motor.velocity
-            fields['effort'][:] = motor.torque
-            self._pub_motor.publish(message.serialized(stamp_ns))
-        if self._pub_currents is not None and self._pub_currents.get_subscription_count():
-            self._currents_msg.arrays['data'][:] = motor.current
-            self._pub_currents.publish(self._currents_msg.serialized())
+            self._pub_currents = self._output(Float64MultiArray, MOTOR_CURRENTS)
 
     def _create_wrench_publishers(self):
-        self._wrench_pubs = [self._output(WrenchStamped, f'joint_wrenches/leg{j}/joint{i}')
-                             for j, i in WRENCH_JOINTS]
-        self._wrench_msgs = cdr.WrenchStampedMessages([f'leg{j}_joint{i}'
-                                                       for j, i in WRENCH_JOINTS])
+        self._wrench_pubs = [self._output(WrenchStamped, topic) for topic in JOINT_WRENCHES]
 
     # ----- public read-only state (tests, introspection) ---------------------------------
     @property
@@ -373,9 +357,8 @@ class InverseDynamicsNode(Node):
                 return
             computed = True
             result = outcome.result
-            q4, qd4, qdd4 = (a[:, :, ACTUATED_JOINT] for a in (result.q, result.qd, result.qdd))
-            self._pub_trajectory.publish(self._trajectory_msg.serialized(
-                outcome.stamp, q4, qd4, qdd4, result.actuator_forces, outcome.times))
+            self._pub_trajectory.publish(self._trajectory_outputs.trajectory(
+                outcome.stamp, result, outcome.times))
         except Exception as err:   # noqa: BLE001 — a message must never crash the node
             self._stream.counters.reject_trajectory('internal_error', computed)
             self._reject_trajectory('internal_error', f'{type(err).__name__}: {err}')
@@ -430,31 +413,17 @@ class InverseDynamicsNode(Node):
 
     def _publish(self, stamp_ns, result, wrenches):
         # An output without a subscriber is not written (DDS would write it for nobody).
-        forces, motion = result.actuator_forces, result.motion
-        if self._pub_forces.get_subscription_count():
-            message = self._forces_msg
-            message.arrays['data'][:] = forces
-            self._pub_forces.publish(message.serialized())
-        if self._pub_efforts.get_subscription_count():
-            message = self._efforts_msg
-            fields = message.arrays
-            fields['position'][:] = motion.q[:, ACTUATED_JOINT]
-            fields['velocity'][:] = motion.qd[:, ACTUATED_JOINT]
-            fields['effort'][:] = forces
-            self._pub_efforts.publish(message.serialized(stamp_ns))
-        if self._pub_motor is not None:
-            self._publish_motor(stamp_ns, result.motor)
-        if (self._publish_states and self._pub_states is not None
-                and self._pub_states.get_subscription_count()):
-            message = self._states_msg
-            message.arrays['position'][:] = motion.q.ravel()
-            message.arrays['velocity'][:] = motion.qd.ravel()
-            self._pub_states.publish(message.serialized(stamp_ns))
+        outputs = self._outputs
+        states = self._pub_states if self._publish_states else None
+        for topic, pub in ((FORCES, self._pub_forces), (EFFORTS, self._pub_efforts),
+                           (MOTOR_EFFORTS, self._pub_motor),
+                           (MOTOR_CURRENTS, self._pub_currents), (JOINT_STATES, states)):
+            if pub is not None and pub.get_subscription_count():
+                pub.publish(outputs.encode(topic, stamp_ns, result))
         if wrenches:
             matched = [pub.get_subscription_count() for pub in self._wrench_pubs]
             if any(matched):
-                messages = self._wrench_msgs.serialized(stamp_ns,
-                                                        result.joint_wrenches.reshape(-1, 6))
+                messages = outputs.joint_wrenches(stamp_ns, result)
                 for pub, data, subscribed in zip(self._wrench_pubs, messages, matched):
                     if subscribed:
                         pub.publish(data)

@@ -102,8 +102,7 @@ def test_the_contract_is_the_only_list_of_names():
     spelled = ("'accel_setpoint'", "'external_wrench'", "'actuator_efforts'", "'/diagnostics'",
                "'geometry_msgs/msg/PoseStamped'", "_actuator'", "'leg{j}_joint{i}'")
     for path in PACKAGE.glob('*.py'):
-        # node: its publishers are made where EDGE's branch moves them (issue 19, item 4)
-        if path.stem not in ('contract', 'node'):
+        if path.stem != 'contract':
             text = path.read_text(encoding='utf-8')
             assert not [s for s in spelled if s in text], path.name
 
