@@ -14,7 +14,7 @@ export ROS_DOMAIN_ID ?= 42
 $(STAMP): setup.py setup.cfg package.xml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
-	$(BIN)/pip install --quiet -e '.[ros,bag,plot,test]'
+	$(BIN)/pip install --quiet -e '.[ros,bag,plot,test,sim]'
 	$(BIN)/rrrp-dynamics compile
 	touch $(STAMP)
 

@@ -69,6 +69,7 @@ setup(
         'ros': ROS_WHEELS,
         'bag': [ROSBAGS],
         'plot': ['matplotlib'],
+        'sim': ['mujoco', 'yourdfpy', 'matplotlib'],     # the twin (doc/twin.md)
         'test': ['pytest', 'hypothesis', ROSBAGS, 'matplotlib', *LINTERS],
     },
     zip_safe=False,                  # the compiled kernels are kept beside the sources

@@ -12,6 +12,7 @@ The command line, ``rrrp-dynamics``: the top of the package (nothing imports it)
     rrrp-dynamics plot BAG_OR_CSV --out FILE.png [--compare OTHER_BAG_OR_CSV]
     rrrp-dynamics demo [--out DIR] [--rate HZ] [--ready-timeout S]
     rrrp-dynamics compile [--check]
+    rrrp-dynamics describe --format urdf|mjcf [--model FILE] [--output FILE]
 
 Builds the argparse parser, registers every subcommand and turns its options into calls of
 the tools (``solve``, ``input_bags``, ``replay``, ``live_replay``, ``compare``, ``plot``,
@@ -37,6 +38,7 @@ import time
 
 from . import compare as compare_tool
 from . import demo as demo_tool
+from . import describe as describe_tool
 from . import kernel_cache
 from . import plot as plot_tool
 from . import setpoints
@@ -53,7 +55,7 @@ from .solve import paper_forces, result_header, solve_file
 
 
 #: Commands that never run a kernel (no compile before them).
-_NO_KERNELS = ('compare', 'plot', 'compile')
+_NO_KERNELS = ('compare', 'plot', 'compile', 'describe')
 
 
 def main(argv=None) -> int:
@@ -112,6 +114,7 @@ def build_parser() -> argparse.ArgumentParser:
     compile_kernels.add_argument('--check', action='store_true',
                                  help='only say whether they are compiled (exit 1: not yet)')
     compile_kernels.set_defaults(run=run_compile)
+    add_twin_commands(sub)
     return parser
 
 
@@ -417,6 +420,30 @@ def run_plot(args) -> int:
 def run_demo(args) -> int:
     return demo_tool.run_demo(args.out, args.rate, args.discovery_timeout, args.format,
                               ready_timeout=args.ready_timeout)
+
+
+# ----- the twin (issue 21): describe ------------------------------------------------------
+def add_twin_commands(sub):
+    describe = sub.add_parser('describe', help='the machine as a URDF (open tree) or an MJCF '
+                                               '(MuJoCo, loops welded) from a model file')
+    describe.add_argument('--format', choices=describe_tool.FORMATS, required=True)
+    describe.add_argument('--model', type=Path, help='model YAML file (default: the paper '
+                                                     'model)')
+    describe.add_argument('--output', type=Path, help='write it here (default: stdout)')
+    describe.set_defaults(run=run_describe)
+
+
+def run_describe(args) -> int:
+    model = load_model(args.model) if args.model else default_model()
+    text = describe_tool.describe(model, args.format)
+    if args.output is None:
+        sys.stdout.write(text)
+        return 0
+    partial = args.output.with_name(args.output.name + '.partial')
+    partial.write_text(text, encoding='utf-8')
+    partial.replace(args.output)
+    print(f'wrote {args.output} ({args.format}, model {model.source})')
+    return 0
 
 
 if __name__ == '__main__':
