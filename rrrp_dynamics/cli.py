@@ -13,6 +13,8 @@ The command line, ``rrrp-dynamics``: the top of the package (nothing imports it)
     rrrp-dynamics demo [--out DIR] [--rate HZ] [--ready-timeout S]
     rrrp-dynamics compile [--check]
     rrrp-dynamics describe --format urdf|mjcf [--model FILE] [--output FILE]
+    rrrp-dynamics simulate [--trajectory paper|FILE.csv] [--condition N] [--speed S]
+                           [--controller pd,pd+ff,ff] [--rate HZ] [--delay N] [--out DIR] ...
 
 Builds the argparse parser, registers every subcommand and turns its options into calls of
 the tools (``solve``, ``input_bags``, ``replay``, ``live_replay``, ``compare``, ``plot``,
@@ -29,6 +31,7 @@ line, exit 1 (``compare``: 2).
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import os
 from pathlib import Path
@@ -42,6 +45,7 @@ from . import describe as describe_tool
 from . import kernel_cache
 from . import plot as plot_tool
 from . import setpoints
+from . import simulate as simulate_tool
 from .csv_io import INPUT_COLUMNS, InputFileError, OUTPUT_COLUMNS, write_forces_csv
 from .dynamics import FORMULATIONS, InverseDynamics, SOLVERS
 from .errors import ModelError
@@ -432,6 +436,48 @@ def add_twin_commands(sub):
     describe.add_argument('--output', type=Path, help='write it here (default: stdout)')
     describe.set_defaults(run=run_describe)
 
+    simulate = sub.add_parser('simulate', help='controllers of the legs driving the MuJoCo '
+                                               'twin along a trajectory: the tracking errors')
+    simulate.add_argument('--trajectory', default='paper', metavar='paper|FILE.csv',
+                          help="the paper's spiral (default), evaluated at every control "
+                               "tick, or a setpoint CSV (solve's input columns) stepping by "
+                               'exactly 1/RATE')
+    simulate.add_argument('--condition', type=int, choices=(1, 2, 3), default=3,
+                          help="the paper's condition (default 3: gravity and load)")
+    simulate.add_argument('--speed', type=float, default=1.0, metavar='S',
+                          help='S times as fast: t -> t/S, twist x S, acceleration x S^2')
+    simulate.add_argument('--controller', type=_controllers, default='pd,pd+ff',
+                          metavar='LIST', help='comma-separated, of pd, pd+ff, ff '
+                                               '(default pd,pd+ff)')
+    simulate.add_argument('--rate', type=float, default=1000.0, metavar='HZ',
+                          help='control rate (default 1000)')
+    simulate.add_argument('--delay', type=int, default=0, metavar='N',
+                          help='delay the feedforward (only) by N control periods')
+    simulate.add_argument('--start', choices=('trajectory', 'rest'), default='trajectory',
+                          help='assembled on the trajectory (default) or at rest at the '
+                               'first pose')
+    simulate.add_argument('--bandwidth', type=float, default=simulate_tool.BANDWIDTH,
+                          metavar='HZ', help='of the leg PD (default 20)')
+    simulate.add_argument('--dt', type=float, default=describe_tool.TIMESTEP, metavar='S',
+                          help="the twin's time step (default 0.0005)")
+    simulate.add_argument('--integrator', choices=('implicitfast', 'RK4', 'Euler'),
+                          default=describe_tool.INTEGRATOR, help="MuJoCo's integrator")
+    simulate.add_argument('--model', type=Path, help='model YAML file (default: the paper '
+                                                     'model)')
+    simulate.add_argument('--out', type=Path, default=Path('simulate_output'),
+                          help='directory for the CSV, the plot and the picture')
+    simulate.add_argument('--json', type=Path, help='also write the errors as JSON here')
+    simulate.set_defaults(run=run_simulate)
+
+
+def _controllers(text: str) -> tuple:
+    names = tuple(name.strip() for name in text.split(',') if name.strip())
+    unknown = [n for n in names if n not in simulate_tool.CONTROLLERS]
+    if unknown or not names:
+        raise argparse.ArgumentTypeError(
+            f'{text!r}: a comma-separated list of {", ".join(simulate_tool.CONTROLLERS)}')
+    return names
+
 
 def run_describe(args) -> int:
     model = load_model(args.model) if args.model else default_model()
@@ -443,6 +489,44 @@ def run_describe(args) -> int:
     partial.write_text(text, encoding='utf-8')
     partial.replace(args.output)
     print(f'wrote {args.output} ({args.format}, model {model.source})')
+    return 0
+
+
+def run_simulate(args) -> int:
+    model = load_model(args.model) if args.model else default_model()
+    gravity = model.gravity
+    try:
+        if args.trajectory == 'paper':
+            setpoints = simulate_tool.paper_setpoints(args.condition, args.rate, args.speed,
+                                                      model.home_height, gravity)
+            what = f"the paper's condition {args.condition}"
+        else:
+            setpoints = simulate_tool.csv_setpoints(Path(args.trajectory), args.rate,
+                                                    args.speed, gravity)
+            what = args.trajectory
+        kp, kd = simulate_tool.leg_gains(model, args.bandwidth)
+        print(f'simulate: {what} at speed {args.speed:g}, {len(setpoints.t)} ticks at '
+              f'{args.rate:g} Hz; leg PD k_p {kp:.4g} N/m, k_d {kd:.4g} N s/m '
+              f'({args.bandwidth:g} Hz, m_r {simulate_tool.reflected_mass(model):.4g} kg); '
+              + ('started on the trajectory' if args.start == 'trajectory'
+                 else 'started AT REST at the first pose (a transient)'))
+        args.out.mkdir(parents=True, exist_ok=True)
+        runs = simulate_tool.run_simulation(
+            model, setpoints, args.controller, delay=args.delay, start=args.start,
+            bandwidth=args.bandwidth, dt=args.dt, integrator=args.integrator,
+            picture=args.out / 'twin.png')
+    except simulate_tool.SimulationError as err:
+        print(f'rrrp-dynamics: error: {err}', file=sys.stderr)
+        return 1
+    print('\n'.join(simulate_tool.report_lines(runs, setpoints)))
+    simulate_tool.write_csv(args.out / 'simulate.csv', runs, setpoints)
+    simulate_tool.plot_errors(args.out / 'tracking_errors.png', runs, setpoints,
+                              f'{what}, speed {args.speed:g}, delay {args.delay}')
+    if args.json:
+        args.json.write_text(json.dumps(simulate_tool.summaries(runs), indent=2) + '\n',
+                             encoding='utf-8')
+    print(f'wrote {args.out}/simulate.csv, tracking_errors.png'
+          + (', twin.png' if (args.out / 'twin.png').exists() else ''))
     return 0
 
 

@@ -47,6 +47,7 @@ TIP_SHARE = 1.0 / 12.0
 WELD_SOLREF = (0.001, 1.0)
 WELD_SOLIMP = (0.9999, 0.9999, 0.001, 0.5, 2.0)
 TIMESTEP = 0.0005
+INTEGRATOR = 'implicitfast'     # doc/twin.md: RK4 costs three times as much
 
 
 def joint_name(leg: int, joint: int) -> str:
@@ -187,7 +188,8 @@ def _urdf_link(robot, name, inertia, visual):
 
 # ----- MJCF --------------------------------------------------------------------------------
 def mjcf(model: Model, *, tip_share: float = TIP_SHARE, weld_solref=WELD_SOLREF,
-         weld_solimp=WELD_SOLIMP, timestep: float = TIMESTEP, gravity=None,
+         weld_solimp=WELD_SOLIMP, timestep: float = TIMESTEP, integrator: str = INTEGRATOR,
+         gravity=None,
          name: str = 'rrrp_hexapod') -> str:
     """
     Return the MJCF of ``model`` for MuJoCo (module docstring).
@@ -200,7 +202,7 @@ def mjcf(model: Model, *, tip_share: float = TIP_SHARE, weld_solref=WELD_SOLREF,
     root = ElementTree.Element('mujoco', model=name)
     ElementTree.SubElement(root, 'compiler', angle='radian', autolimits='true')
     option = ElementTree.SubElement(
-        root, 'option', timestep=_number(timestep), integrator='RK4', tolerance='1e-12',
+        root, 'option', timestep=_number(timestep), integrator=integrator, tolerance='1e-12',
         iterations='200', jacobian='dense',
         gravity=_text(model.gravity if gravity is None else gravity))
     ElementTree.SubElement(option, 'flag', contact='disable')
@@ -275,7 +277,7 @@ def mjcf(model: Model, *, tip_share: float = TIP_SHARE, weld_solref=WELD_SOLREF,
         ElementTree.SubElement(sensor, 'jointvel', name=f'leg{leg}_q4_rate',
                                joint=joint_name(leg, ACTUATED_JOINT))
     for kind in ('framepos', 'framequat', 'framelinvel', 'frameangvel'):
-        ElementTree.SubElement(sensor, kind, name=f'platform_{kind[5:]}', objtype='body',
+        ElementTree.SubElement(sensor, kind, name=f'platform_{kind[5:]}', objtype='xbody',
                                objname=PLATFORM_LINK)
     return _string(root)
 

@@ -77,6 +77,7 @@ class Plant:
         self._q4_at = np.array([sensor(f'leg{leg}_q4').adr[0] for leg in range(1, N_LEGS + 1)])
         self._q4_rate_at = np.array([sensor(f'leg{leg}_q4_rate').adr[0]
                                      for leg in range(1, N_LEGS + 1)])
+        self._com = self.mj_model.body_ipos[self._platform].copy()     # in P
         self._wrench = np.zeros(6)
         self.reset()
 
@@ -119,17 +120,23 @@ class Plant:
         forces = np.asarray(forces, float)
         if forces.shape != (N_LEGS,) or not np.all(np.isfinite(forces)):
             raise PlantError(f'leg forces must be 6 finite numbers, got {forces!r}')
+        wrench = np.zeros(6) if wrench is None else np.asarray(wrench, float)
+        if wrench.shape != (6,) or not np.all(np.isfinite(wrench)):
+            raise PlantError(f'the wrench must be 6 finite numbers, got {wrench!r}')
         self.data.ctrl[:] = forces
-        self._wrench[:] = 0.0 if wrench is None else np.asarray(wrench, float)
+        self._wrench[:] = wrench
         self._put_wrench()
 
     def _put_wrench(self):
         """xfrc_applied of the held wrench: its moment moved from O_P to the centre of mass."""
-        d, body = self.data, self._platform
+        _, rotation = self.pose()
         force, moment = self._wrench[:3], self._wrench[3:]
-        lever = d.xpos[body] - d.xipos[body]                # from the centre of mass to O_P
-        d.xfrc_applied[body, :3] = force
-        d.xfrc_applied[body, 3:] = moment + np.cross(lever, force)
+        x, y, z = -(rotation @ self._com)                   # from the centre of mass to O_P
+        applied = self.data.xfrc_applied[self._platform]
+        applied[:3] = force
+        applied[3:] = (moment[0] + y * force[2] - z * force[1],
+                       moment[1] + z * force[0] - x * force[2],
+                       moment[2] + x * force[1] - y * force[0])
 
     def forward(self):
         """Recompute the derived quantities of the state (accelerations, sensors)."""
@@ -137,21 +144,32 @@ class Plant:
         self.mujoco.mj_forward(self.mj_model, self.data)
 
     def step(self, steps: int = 1):
-        """Advance ``steps`` time steps with the held forces and wrench."""
-        for _ in range(steps):
-            self._put_wrench()
-            self.mujoco.mj_step(self.mj_model, self.data)
+        """
+        Advance ``steps`` time steps with the held forces and wrench.
+
+        The wrench's moment is moved to the centre of mass once, at the start: over a
+        control period the platform turns by well under a mrad.
+        """
+        self._put_wrench()
+        self.mujoco.mj_step(self.mj_model, self.data, nstep=steps)
         if not np.all(np.isfinite(self.data.qpos)):
             raise PlantError(f'the simulation diverged at t = {self.time:.6g} s')
 
     # ----- what the encoders measure ---------------------------------------------------
+    # Read from the state itself: after mj_step, MuJoCo's sensors and body poses are those
+    # of the state before the step (of the last stage, with RK4), not of the new one.
     def leg_positions(self) -> np.ndarray:
-        """q4 of each leg (m), from the joint-position sensors."""
-        return self.data.sensordata[self._q4_at].copy()
+        """q4 of each leg (m), what the MJCF's sensor leg<j>_q4 reads after ``forward``."""
+        return self.data.qpos[self._leg_qpos[:, 3]]
 
     def leg_rates(self) -> np.ndarray:
-        """q̇4 of each leg (m/s), from the joint-velocity sensors."""
-        return self.data.sensordata[self._q4_rate_at].copy()
+        """q̇4 of each leg (m/s), the sensor leg<j>_q4_rate."""
+        return self.data.qvel[self._leg_qvel[:, 3]]
+
+    def sensed_legs(self) -> tuple[np.ndarray, np.ndarray]:
+        """Return q4 and q̇4 as the MJCF's sensors read them (after ``forward``)."""
+        data = self.data.sensordata
+        return data[self._q4_at].copy(), data[self._q4_rate_at].copy()
 
     def joint_positions(self) -> np.ndarray:
         """All 36 joint values (6 legs, 6 joints), as the core's ``motion.q``."""
@@ -163,8 +181,10 @@ class Plant:
     # ----- ground truth ------------------------------------------------------------------
     def pose(self) -> tuple[np.ndarray, np.ndarray]:
         """Return the position of O_P and the rotation of P, in B."""
-        body = self._platform
-        return self.data.xpos[body].copy(), self.data.xmat[body].reshape(3, 3).copy()
+        pose = self.data.qpos[self._pose_at:self._pose_at + 7]
+        rotation = np.empty(9)
+        self.mujoco.mju_quat2Mat(rotation, pose[3:] / np.linalg.norm(pose[3:]))
+        return pose[:3].copy(), rotation.reshape(3, 3)
 
     def twist(self) -> np.ndarray:
         """Return (v of O_P, ω), in B."""
@@ -180,6 +200,7 @@ class Plant:
 
     def weld_violation(self) -> float:
         """Largest distance (m) of a leg's tip from the platform's P_j."""
+        self.mujoco.mj_kinematics(self.mj_model, self.data)
         position, rotation = self.pose()
         points = position + self.model.platform_points @ rotation.T
         return float(np.max(np.linalg.norm(self.data.xpos[self._tips] - points, axis=1)))
@@ -193,6 +214,7 @@ class Plant:
             raise PlantError(f'no offscreen GL for a picture ({type(err).__name__}: {err})') \
                 from None
         try:
+            self.mujoco.mj_forward(self.mj_model, self.data)
             renderer.update_scene(self.data, camera=camera)
             pixels = renderer.render()
         finally:

@@ -10,13 +10,15 @@ yourdfpy (the ``sim`` extra).
 """
 from __future__ import annotations
 
+import json
 from pathlib import Path
 import subprocess
 
 import installed
 import numpy as np
 import pytest
-from rrrp_dynamics import describe
+from rrrp_dynamics import describe, simulate
+from rrrp_dynamics.csv_io import INPUT_COLUMNS
 from rrrp_dynamics.dynamics import InverseDynamics
 from rrrp_dynamics.model import default_model, default_model_dict, load_model, model_from_dict
 from rrrp_dynamics.plant import Plant, PlantError
@@ -245,3 +247,142 @@ def test_describe_to_stdout_and_bad_model(tmp_path):
     bad.write_text('geometry: 1\n', encoding='utf-8')
     done = run('describe', '--format', 'mjcf', '--model', bad)
     assert done.returncode == 2 and 'bad.yaml' in done.stderr
+
+
+# ----- the plant, stepped --------------------------------------------------------------------
+def test_plant_holds_the_platform_with_the_cores_forces_and_drops_it_without():
+    model = default_model()
+    plant = Plant(model)
+    hold = InverseDynamics(model).solve(model.home_position, np.eye(3), np.zeros(6),
+                                        np.zeros(6)).actuator_forces
+    heights = {}
+    for name, forces in (('hold', hold), ('none', np.zeros(6)), ('double', 2 * hold)):
+        plant.reset()
+        plant.apply(forces)
+        plant.step(100)                                      # 50 ms
+        heights[name] = plant.pose()[0][2] - model.home_height
+        # Held: the welds pass steady forces (nm). Falling or thrown up at ~g, the
+        # first-order integrator lets them drift by a few 1e-7 m (doc/twin.md).
+        assert plant.weld_violation() <= (1e-8 if name == 'hold' else 1e-6)
+        assert plant.time == pytest.approx(0.05, rel=1e-12)
+    assert abs(heights['hold']) <= 1e-7
+    assert heights['none'] < -1e-3 and heights['double'] > 1e-3     # the force's sign
+    assert np.all(np.isfinite(plant.leg_positions()))
+
+
+def test_plant_sensors_read_the_state_of_the_core():
+    model = default_model()
+    plant = Plant(model)
+    state = paper_state(1.3)
+    motion = InverseDynamics(model).solve(state.position, state.rotation, state.twist,
+                                          state.accel).motion
+    plant.assemble(motion.q, motion.qd, state.position, state.rotation, state.twist)
+    q4, q4_rate = plant.sensed_legs()
+    assert np.abs(q4 - motion.q[:, 3]).max() <= 1e-15
+    assert np.abs(q4_rate - motion.qd[:, 3]).max() <= 1e-15
+    assert np.array_equal(q4, plant.leg_positions())
+    assert np.array_equal(q4_rate, plant.leg_rates())
+    sensor = plant.data.sensor
+    assert np.abs(sensor('platform_pos').data - state.position).max() <= 1e-15
+    assert np.abs(sensor('platform_quat').data
+                  - describe.mjcf_quaternion(state.rotation)).max() <= 1e-12
+    assert np.abs(sensor('platform_linvel').data - state.twist[:3]).max() <= 1e-12
+    assert np.abs(sensor('platform_angvel').data - state.twist[3:]).max() <= 1e-12
+    assert np.abs(plant.twist() - state.twist).max() <= 1e-12
+    position, rotation = plant.pose()
+    assert np.abs(rotation - state.rotation).max() <= 1e-12
+    assert np.array_equal(position, state.position)
+
+
+@pytest.mark.parametrize('forces', [np.zeros(5), [1, 2, 3, 4, 5, np.nan]])
+def test_plant_refuses_bad_forces(forces):
+    plant = Plant(default_model())
+    plant.apply(np.full(6, 17.0))
+    with pytest.raises(PlantError, match='6 finite numbers'):
+        plant.apply(forces)
+    assert np.array_equal(plant.data.ctrl, np.full(6, 17.0))     # the force stays what it was
+
+
+# ----- the closed loop ------------------------------------------------------------------------
+@pytest.fixture(scope='module')
+def fast_paper():
+    """Condition 3 at four times the paper's rates, 1 kHz: its setpoints and their solution."""
+    model = default_model()
+    setpoints = simulate.paper_setpoints(3, 1000.0, 4.0)
+    return model, setpoints, simulate.reference(InverseDynamics(model), setpoints)
+
+
+def test_feedforward_pays_tenfold_and_a_late_one_less(fast_paper):
+    model, setpoints, ref = fast_paper
+    plant = Plant(model)
+    gains = simulate.leg_gains(model)
+    runs = {(c, d): simulate.run_controller(plant, setpoints, ref, c, gains, d).summary()
+            for c, d in (('pd', 0), ('pd+ff', 0), ('pd+ff', 2), ('ff', 0))}
+    pd, pd_ff = runs['pd', 0]['rms_position_mm'], runs['pd+ff', 0]['rms_position_mm']
+    assert pd_ff <= pd / 10
+    assert runs['pd+ff', 2]['rms_position_mm'] > 2 * pd_ff      # two periods late: worse
+    assert runs['pd+ff', 2]['rms_position_mm'] <= pd / 10
+    assert runs['ff', 0]['max_position_mm'] > 10 * runs['pd+ff', 0]['max_position_mm']
+    # pd alone: gravity and the load sag the legs by about (17 N + …)/k_p.
+    sag_um = 17.0 / gains[0] * 1e6
+    assert 0.3 * sag_um < runs['pd', 0]['rms_leg_um'] < 3 * sag_um
+
+
+def test_the_run_starts_on_the_trajectory_or_at_rest(fast_paper):
+    model, setpoints, ref = fast_paper
+    plant = Plant(model)
+    gains = simulate.leg_gains(model)
+    on = simulate.run_controller(plant, setpoints, ref, 'pd+ff', gains)
+    assert np.abs(on.position_error[0]).max() <= 1e-12 and on.orientation_error[0] <= 1e-9
+    assert np.abs(on.leg_error[0]).max() <= 1e-12
+    rest = simulate.run_controller(plant, setpoints, ref, 'pd+ff', gains, start='rest')
+    assert rest.summary()['max_position_mm'] > 3 * on.summary()['max_position_mm']
+
+
+def write_setpoints(path, rows):
+    header = ','.join(INPUT_COLUMNS)
+    np.savetxt(path, np.array(rows), delimiter=',', header=header, comments='', fmt='%.17g')
+    return path
+
+
+def home_rows(model, count, step):
+    return [[k * step, *model.home_position, 0, 0, 0, 1, *np.zeros(18)] for k in range(count)]
+
+
+def test_a_csv_must_step_by_the_control_period(tmp_path):
+    model = default_model()
+    rows = home_rows(model, 6, 0.001)
+    rows[4][0] += 0.0005
+    path = write_setpoints(tmp_path / 'uneven.csv', rows)
+    with pytest.raises(simulate.SimulationError, match=r'uneven\.csv:6: t steps by 0\.0015'):
+        simulate.csv_setpoints(path, 1000.0)
+    rows[4][0] -= 0.0005
+    assert len(simulate.csv_setpoints(write_setpoints(path, rows), 1000.0).t) == 6
+
+
+def test_a_trajectory_outside_the_stroke_names_the_time(tmp_path):
+    model = default_model()
+    rows = home_rows(model, 8, 0.001)
+    rows[5][3] += 0.06                                  # 6 cm up: beyond the stroke
+    setpoints = simulate.csv_setpoints(write_setpoints(tmp_path / 'far.csv', rows), 1000.0)
+    with pytest.raises(simulate.SimulationError, match=r'at t = 0\.005 s.*stroke'):
+        simulate.run_simulation(model, setpoints, ('pd',))
+
+
+def test_simulate_command(tmp_path):
+    out = tmp_path / 'sim'
+    done = run('simulate', '--speed', '4', '--controller', 'pd,pd+ff', '--out', out,
+               '--json', tmp_path / 'errors.json')
+    assert done.returncode == 0, done.stderr
+    errors = json.loads((tmp_path / 'errors.json').read_text(encoding='utf-8'))
+    assert sorted(errors) == ['pd', 'pd+ff']
+    assert sorted(errors['pd']) == sorted(simulate.SUMMARY_KEYS)
+    assert errors['pd+ff']['rms_position_mm'] <= errors['pd']['rms_position_mm'] / 10
+    assert 'real time' in done.stdout
+    table = np.loadtxt(out / 'simulate.csv', delimiter=',', skiprows=1)
+    assert table.shape == (751, 4 + 2 * 16)
+    assert (out / 'tracking_errors.png').read_bytes().startswith(b'\x89PNG')
+    picture = out / 'twin.png'
+    assert picture.exists() or 'picture skipped' in done.stdout
+    bad = run('simulate', '--controller', 'pd,fast', '--out', out)
+    assert bad.returncode == 2 and 'fast' in bad.stderr
