@@ -213,8 +213,8 @@ def mjcf(model: Model, *, tip_share: float = TIP_SHARE, weld_solref=WELD_SOLREF,
                            rgba='0.6 0.65 0.7 1')
     world = ElementTree.SubElement(root, 'worldbody')
     ElementTree.SubElement(world, 'light', pos='0 -0.6 1.2', dir='0 0.5 -1', directional='true')
-    ElementTree.SubElement(world, 'camera', name='overview', pos='0.55 -0.55 0.5',
-                           xyaxes='0.7071 0.7071 0 -0.35 0.35 0.87')
+    ElementTree.SubElement(world, 'camera', name='overview', pos='0.42 -0.42 0.42',
+                           xyaxes='0.7071 0.7071 0 -0.293 0.293 0.911')
     base = ElementTree.SubElement(world, 'body', name=BASE_LINK)
     _mjcf_geom(base, _plate(model.base_radius * 1.15, 0.01, 0.01 - model.base_joint_height),
                '0.35 0.35 0.4 1')

@@ -386,3 +386,24 @@ def test_simulate_command(tmp_path):
     assert picture.exists() or 'picture skipped' in done.stdout
     bad = run('simulate', '--controller', 'pd,fast', '--out', out)
     assert bad.returncode == 2 and 'fast' in bad.stderr
+
+
+# ----- what the package installs ---------------------------------------------------------------
+REPO = Path(__file__).resolve().parent.parent
+
+
+def test_the_installed_urdf_is_what_describe_writes():
+    installed_urdf = REPO / 'urdf' / 'rrrp_hexapod.urdf'
+    assert installed_urdf.read_text(encoding='utf-8') == describe.urdf(default_model())
+
+
+def test_display_launch_file():
+    source = (REPO / 'launch' / 'display.launch.py').read_text(encoding='utf-8')
+    compile(source, 'display.launch.py', 'exec')
+    pytest.importorskip('launch_ros', reason='launch_ros is a ROS package (a ROS machine)')
+    import importlib.util
+    spec = importlib.util.spec_from_file_location('display_launch',
+                                                  REPO / 'launch' / 'display.launch.py')
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    assert module.generate_launch_description().entities
