@@ -12,7 +12,7 @@ The command line, ``rrrp-dynamics``: the top of the package (nothing imports it)
     rrrp-dynamics plot BAG_OR_CSV --out FILE.png [--compare OTHER_BAG_OR_CSV]
     rrrp-dynamics demo [--out DIR] [--rate HZ] [--ready-timeout S]
     rrrp-dynamics compile [--check]
-    rrrp-dynamics describe --format urdf|mjcf [--model FILE] [--output FILE]
+    rrrp-dynamics describe --format urdf|mjcf [--model FILE] [--output FILE] [--drive]
     rrrp-dynamics simulate [--trajectory paper|FILE.csv] [--condition N] [--speed S]
                            [--controller pd,pd+ff,ff] [--rate HZ] [--delay N] [--out DIR] ...
 
@@ -434,6 +434,9 @@ def add_twin_commands(sub):
     describe.add_argument('--model', type=Path, help='model YAML file (default: the paper '
                                                      'model)')
     describe.add_argument('--output', type=Path, help='write it here (default: stdout)')
+    describe.add_argument('--drive', action='store_true',
+                          help="MJCF: the model's actuator.drive on joint 4 (rotor inertia as "
+                               'armature, friction as damping and frictionloss; doc/twin.md)')
     describe.set_defaults(run=run_describe)
 
     simulate = sub.add_parser('simulate', help='controllers of the legs driving the MuJoCo '
@@ -481,7 +484,12 @@ def _controllers(text: str) -> tuple:
 
 def run_describe(args) -> int:
     model = load_model(args.model) if args.model else default_model()
-    text = describe_tool.describe(model, args.format)
+    if args.drive and model.drive is None:
+        raise DriveOptionError(f'--drive: the model {model.source} has no actuator.drive '
+                               'section (see config/example_drive_6rrrprr.yaml)')
+    if args.drive and args.format == 'urdf':
+        raise DriveOptionError('--drive: only the MJCF holds a drive')
+    text = describe_tool.describe(model, args.format, args.drive)
     if args.output is None:
         sys.stdout.write(text)
         return 0

@@ -187,15 +187,35 @@ def _urdf_link(robot, name, inertia, visual):
 
 
 # ----- MJCF --------------------------------------------------------------------------------
+def drive_terms(model: Model) -> dict:
+    """
+    Return the MJCF attributes of joint 4 that hold the model's drive, in leg units.
+
+    With k = 2π·gear_ratio/screw_lead: the rotor inertia reflected as ``armature`` J_m·k²
+    (kg) and the viscous friction as ``damping`` b_m·k² (N·s/m), both exact; the Coulomb
+    friction as ``frictionloss`` k·τ_c (N), MuJoCo's dry friction, which is not the law's
+    smooth τ_c·tanh(ω_m/ω_c); the efficiency η has no counterpart (the twin's screw is
+    lossless).  The actuator stays a force on the leg: k·τ_m is what to apply.
+    """
+    drive = model.drive
+    if drive is None:
+        raise ValueError(f'the model {model.source} has no actuator.drive section')
+    k = drive.ratio
+    return {'armature': _number(drive.rotor_inertia * k * k),
+            'damping': _number(drive.viscous_friction * k * k),
+            'frictionloss': _number(drive.coulomb_friction * k)}
+
+
 def mjcf(model: Model, *, tip_share: float = TIP_SHARE, weld_solref=WELD_SOLREF,
          weld_solimp=WELD_SOLIMP, timestep: float = TIMESTEP, integrator: str = INTEGRATOR,
-         gravity=None,
+         gravity=None, drive: bool = False,
          name: str = 'rrrp_hexapod') -> str:
     """
     Return the MJCF of ``model`` for MuJoCo (module docstring).
 
     tip_share: share of the platform's inertia each leg's tip carries (0 ≤ share < 1/6);
-    weld_solref, weld_solimp: the welds' softness; gravity: default the model's.
+    weld_solref, weld_solimp: the welds' softness; gravity: default the model's; drive:
+    the model's drive on joint 4 (``drive_terms``).
     """
     if not 0.0 <= tip_share < 1.0 / N_LEGS:
         raise ValueError(f'tip_share must be in [0, 1/6), got {tip_share!r}')
@@ -237,7 +257,8 @@ def mjcf(model: Model, *, tip_share: float = TIP_SHARE, weld_solref=WELD_SOLREF,
                 _mjcf_full_inertial(body, mass, com, inertia)
             if joint == ACTUATED_JOINT:
                 ElementTree.SubElement(body, 'joint', name=joint_name(leg, joint), type='slide',
-                                       axis='0 0 1', range=_text(model.stroke))
+                                       axis='0 0 1', range=_text(model.stroke),
+                                       **(drive_terms(model) if drive else {}))
             else:
                 ElementTree.SubElement(body, 'joint', name=joint_name(leg, joint), type='hinge',
                                        axis='0 0 1')
@@ -311,8 +332,10 @@ def _mjcf_geom(body, visual, rgba=None):
     ElementTree.SubElement(body, 'geom', **attributes)
 
 
-def describe(model: Model, fmt: str) -> str:
+def describe(model: Model, fmt: str, drive: bool = False) -> str:
     """Return the description of ``model`` in the format ``fmt`` (``urdf`` or ``mjcf``)."""
     if fmt not in FORMATS:
         raise ValueError(f'format must be one of {", ".join(FORMATS)}, got {fmt!r}')
-    return urdf(model) if fmt == 'urdf' else mjcf(model)
+    if drive and fmt == 'urdf':
+        raise ValueError('--drive: a URDF has no place for a drive (only the MJCF)')
+    return urdf(model) if fmt == 'urdf' else mjcf(model, drive=drive)

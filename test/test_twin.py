@@ -23,6 +23,7 @@ from rrrp_dynamics.dynamics import InverseDynamics
 from rrrp_dynamics.model import default_model, default_model_dict, load_model, model_from_dict
 from rrrp_dynamics.plant import Plant, PlantError
 from rrrp_dynamics.trajectory import paper_state, paper_wrench_on_platform, SinusoidalMotion
+import yaml
 
 SIM_MISSING = "the twin's tests need mujoco and yourdfpy: pip install -e '.[sim]'"
 mujoco = pytest.importorskip('mujoco', reason=SIM_MISSING)
@@ -196,6 +197,31 @@ def test_twin_accelerates_as_the_core_says(which):
         assert angular <= FIDELITY, angular
 
 
+def test_twin_with_the_drive_accelerates_as_the_drive_law_says():
+    """The drive's rotor inertia and viscous friction on joint 4: k·τ_m moves the twin."""
+    data = yaml.safe_load((CONFIG / 'example_drive_6rrrprr.yaml').read_text(encoding='utf-8'))
+    data['actuator']['drive'].update(efficiency=1.0, coulomb_friction=0.0)  # no MJCF twin
+    model = model_from_dict(data, 'lossless drive')
+    plant = Plant(model, drive=True)
+    dynamics = InverseDynamics(model)
+    k = model.drive.ratio
+    g = np.linalg.norm(model.gravity)
+    reflected = []
+    for state, wrench in random_states(50, model, seed=11):
+        result = dynamics.solve(state.position, state.rotation, state.twist, state.accel,
+                                wrench=wrench)
+        plant.assemble(result.motion.q, result.motion.qd, state.position, state.rotation,
+                       state.twist)
+        plant.apply(k * result.motor_torques, wrench)
+        plant.forward()
+        error = plant.acceleration() - state.accel
+        assert np.linalg.norm(error[:3]) <= FIDELITY * (np.linalg.norm(state.accel[:3]) + g)
+        assert np.linalg.norm(error[3:]) <= FIDELITY * (np.linalg.norm(state.accel[3:])
+                                                        + g / model.platform_radius)
+        reflected.append(np.abs(k * result.motor_torques - result.actuator_forces).max())
+    assert max(reflected) > 1.0          # the drive's terms matter: without them it would fail
+
+
 def test_twin_tells_a_wrong_force():
     """One leg 1 % off: the twin's acceleration leaves the fidelity target."""
     model = default_model()
@@ -247,6 +273,18 @@ def test_describe_to_stdout_and_bad_model(tmp_path):
     bad.write_text('geometry: 1\n', encoding='utf-8')
     done = run('describe', '--format', 'mjcf', '--model', bad)
     assert done.returncode == 2 and 'bad.yaml' in done.stderr
+    done = run('describe', '--format', 'mjcf', '--drive')
+    assert done.returncode == 2 and 'no actuator.drive' in done.stderr
+    drive_model = CONFIG / 'example_drive_6rrrprr.yaml'
+    done = run('describe', '--format', 'urdf', '--drive', '--model', drive_model)
+    assert done.returncode == 2 and 'only the MJCF' in done.stderr
+    done = run('describe', '--format', 'mjcf', '--drive', '--model', drive_model)
+    model = load_model(drive_model)
+    assert done.returncode == 0 and done.stdout == describe.mjcf(model, drive=True)
+    joint = mujoco.MjModel.from_xml_string(done.stdout).joint('leg3_joint4')
+    k = model.drive.ratio
+    assert joint.armature[0] == pytest.approx(model.drive.rotor_inertia * k * k, rel=1e-12)
+    assert joint.damping[0] == pytest.approx(model.drive.viscous_friction * k * k, rel=1e-12)
 
 
 # ----- the plant, stepped --------------------------------------------------------------------
