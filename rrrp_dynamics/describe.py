@@ -36,7 +36,7 @@ BASE_LINK = 'base'
 PLATFORM_LINK = 'platform'
 LEG_LINKS = ('L1', 'L2', 'L3', 'L4', 'L5')
 ACTUATED_JOINT = 4
-#: α_i and a_i of the D–H table (spec §3), a_i in units of (U_b, U_p): a_2 = U_b, a_6 = −U_p.
+#: α_i of the D–H table (spec §3); a_i is ``dh_offset`` (a_2 = U_b, a_6 = −U_p, else 0).
 DH_ALPHA = np.deg2rad([0.0, 90.0, 90.0, 0.0, 90.0, 90.0])
 #: URDF needs a velocity limit on joint 4; the model has none (it bounds nothing here).
 URDF_STROKE_VELOCITY = 1.0

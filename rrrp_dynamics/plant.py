@@ -96,7 +96,7 @@ class Plant:
         self.mujoco.mj_forward(self.mj_model, self.data)
 
     # ----- state -------------------------------------------------------------------------
-    def assemble(self, q, qd, position, rotation, twist=np.zeros(6)) -> float:
+    def assemble(self, q, qd, position, rotation, twist=None) -> float:
         """
         Set the twin's state: joint values and rates (6, 6), the platform's pose and twist.
 
@@ -106,7 +106,7 @@ class Plant:
         d.qpos[self._leg_qpos] = np.asarray(q, float)
         d.qvel[self._leg_qvel] = np.asarray(qd, float)
         rotation = np.asarray(rotation, float)
-        twist = np.asarray(twist, float)
+        twist = np.zeros(6) if twist is None else np.asarray(twist, float)
         d.qpos[self._pose_at:self._pose_at + 3] = position
         d.qpos[self._pose_at + 3:self._pose_at + 7] = describe.mjcf_quaternion(rotation)
         d.qvel[self._twist_at:self._twist_at + 3] = twist[:3]

@@ -225,6 +225,7 @@ ROSDEP_KEYS = {
     'std_msgs': 'std_msgs', 'geometry_msgs': 'geometry_msgs', 'sensor_msgs': 'sensor_msgs',
     'diagnostic_msgs': 'diagnostic_msgs', 'trajectory_msgs': 'trajectory_msgs',
     'setuptools': None, 'rosbags': None,
+    'mujoco': None, 'yourdfpy': None,      # the twin's (pip, the sim extra; imported lazily)
 }
 
 
@@ -259,7 +260,7 @@ def test_package_xml_declares_every_import_with_its_rosdep_key():
         top = {n.names[0].name.split('.')[0] if isinstance(n, ast.Import) else n.module
                for n in ast.parse(path.read_text()).body
                if isinstance(n, (ast.Import, ast.ImportFrom)) and getattr(n, 'level', 0) == 0}
-        assert not any(str(m).startswith('rosbags') for m in top), path.name
+        assert not any(str(m).startswith(('rosbags', 'mujoco')) for m in top), path.name
 
 
 ROSBAGS_BLOCKER = """
