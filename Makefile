@@ -27,6 +27,7 @@ kernels: $(STAMP)
 
 demo: kernels
 	$(BIN)/rrrp-dynamics demo --out demo_output
+	$(BIN)/rrrp-dynamics simulate --condition 3 --speed 4 --out demo_output/twin
 
 test: kernels
 	$(BIN)/python -m pytest -q test
