@@ -447,21 +447,21 @@ def add_twin_commands(sub):
                                'exactly 1/RATE')
     simulate.add_argument('--condition', type=int, choices=(1, 2, 3), default=3,
                           help="the paper's condition (default 3: gravity and load)")
-    simulate.add_argument('--speed', type=float, default=1.0, metavar='S',
+    simulate.add_argument('--speed', type=_positive_float, default=1.0, metavar='S',
                           help='S times as fast: t -> t/S, twist x S, acceleration x S^2')
     simulate.add_argument('--controller', type=_controllers, default='pd,pd+ff',
                           metavar='LIST', help='comma-separated, of pd, pd+ff, ff '
                                                '(default pd,pd+ff)')
-    simulate.add_argument('--rate', type=float, default=1000.0, metavar='HZ',
+    simulate.add_argument('--rate', type=_positive_float, default=1000.0, metavar='HZ',
                           help='control rate (default 1000)')
-    simulate.add_argument('--delay', type=int, default=0, metavar='N',
+    simulate.add_argument('--delay', type=_whole_number, default=0, metavar='N',
                           help='delay the feedforward (only) by N control periods')
     simulate.add_argument('--start', choices=('trajectory', 'rest'), default='trajectory',
                           help='assembled on the trajectory (default) or at rest at the '
                                'first pose')
-    simulate.add_argument('--bandwidth', type=float, default=simulate_tool.BANDWIDTH,
+    simulate.add_argument('--bandwidth', type=_positive_float, default=simulate_tool.BANDWIDTH,
                           metavar='HZ', help='of the leg PD (default 20)')
-    simulate.add_argument('--dt', type=float, default=describe_tool.TIMESTEP, metavar='S',
+    simulate.add_argument('--dt', type=_positive_float, default=describe_tool.TIMESTEP, metavar='S',
                           help="the twin's time step (default 0.0005)")
     simulate.add_argument('--integrator', choices=('implicitfast', 'RK4', 'Euler'),
                           default=describe_tool.INTEGRATOR, help="MuJoCo's integrator")
@@ -471,6 +471,20 @@ def add_twin_commands(sub):
                           help='directory for the CSV, the plot and the picture')
     simulate.add_argument('--json', type=Path, help='also write the errors as JSON here')
     simulate.set_defaults(run=run_simulate)
+
+
+def _positive_float(text: str) -> float:
+    value = float(text)
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f'must be a positive number, got {text}')
+    return value
+
+
+def _whole_number(text: str) -> int:
+    value = int(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f'must be a whole number ≥ 0, got {value}')
+    return value
 
 
 def _controllers(text: str) -> tuple:

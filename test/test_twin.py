@@ -424,6 +424,25 @@ def test_simulate_command(tmp_path):
     assert picture.exists() or 'picture skipped' in done.stdout
     bad = run('simulate', '--controller', 'pd,fast', '--out', out)
     assert bad.returncode == 2 and 'fast' in bad.stderr
+    bad = run('simulate', '--speed', '0', '--out', out)
+    assert bad.returncode == 2 and '--speed' in bad.stderr
+
+
+def test_simulate_command_on_a_csv(tmp_path):
+    model = default_model()
+    rows = home_rows(model, 40, 0.002)
+    path = write_setpoints(tmp_path / 'still.csv', rows)
+    done = run('simulate', '--trajectory', path, '--rate', '500', '--controller', 'pd+ff',
+               '--out', tmp_path / 'out', '--json', tmp_path / 'errors.json')
+    assert done.returncode == 0, done.stderr
+    errors = json.loads((tmp_path / 'errors.json').read_text(encoding='utf-8'))
+    assert errors['pd+ff']['max_position_mm'] <= 1e-4       # holding still, with gravity
+    rows[5][3] += 0.06
+    done = run('simulate', '--trajectory', write_setpoints(tmp_path / 'far.csv', rows),
+               '--rate', '500', '--out', tmp_path / 'out')
+    assert done.returncode == 1 and 'at t = 0.01 s' in done.stderr, done.stderr
+    done = run('simulate', '--trajectory', path, '--out', tmp_path / 'out')   # 1 kHz: no
+    assert done.returncode == 1 and 'still.csv:3: t steps by 0.002' in done.stderr
 
 
 # ----- what the package installs ---------------------------------------------------------------
