@@ -461,8 +461,8 @@ def add_twin_commands(sub):
                                'first pose')
     simulate.add_argument('--bandwidth', type=_positive_float, default=simulate_tool.BANDWIDTH,
                           metavar='HZ', help='of the leg PD (default 20)')
-    simulate.add_argument('--dt', type=_positive_float, default=describe_tool.TIMESTEP, metavar='S',
-                          help="the twin's time step (default 0.0005)")
+    simulate.add_argument('--dt', type=_positive_float, default=describe_tool.TIMESTEP,
+                          metavar='S', help="the twin's time step (default 0.0005)")
     simulate.add_argument('--integrator', choices=('implicitfast', 'RK4', 'Euler'),
                           default=describe_tool.INTEGRATOR, help="MuJoCo's integrator")
     simulate.add_argument('--model', type=Path, help='model YAML file (default: the paper '
