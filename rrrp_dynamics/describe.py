@@ -18,8 +18,8 @@ origin is (a_i, 0, 0) with roll α_i in its parent's frame and whose axis is its
   inertia, expressed in the tip's frame) and the platform body the rest, so that the
   welded bodies together are exactly the model's platform (doc/twin.md: why).
 
-Tool (no ROS): imports ``model`` and ``rotation`` (numpy only; no MuJoCo needed to write
-them).
+Tool (no ROS): imports ``model``, ``rotation`` and ``setpoints`` (the joint names of
+``joint_states``); numpy only, no MuJoCo needed to write them.
 """
 from __future__ import annotations
 
@@ -30,8 +30,10 @@ import numpy as np
 
 from .model import Model, N_LEGS
 from .rotation import matrix_to_quaternion
+from .setpoints import JOINT_STATE_NAMES
 
 FORMATS = ('urdf', 'mjcf')
+#: The default frame ids of the node's base_frame and platform_frame parameters.
 BASE_LINK = 'base'
 PLATFORM_LINK = 'platform'
 LEG_LINKS = ('L1', 'L2', 'L3', 'L4', 'L5')
@@ -52,7 +54,7 @@ INTEGRATOR = 'implicitfast'     # doc/twin.md: RK4 costs three times as much
 
 def joint_name(leg: int, joint: int) -> str:
     """Name of joint ``joint`` (1..6) of leg ``leg`` (1..6): the node's ``leg<j>_joint<i>``."""
-    return f'leg{leg}_joint{joint}'
+    return JOINT_STATE_NAMES[6 * (leg - 1) + joint - 1]
 
 
 def link_name(leg: int, joint: int) -> str:

@@ -77,8 +77,8 @@ def load_urdf(tmp_path, model):
 def test_urdf_closes_every_loop_at_the_setpoint(tmp_path, which):
     model = default_model() if which == 'paper' else other_model()
     robot = load_urdf(tmp_path, model)
-    assert sorted(robot.actuated_joint_names) == sorted(
-        describe.joint_name(leg, i) for leg in range(1, 7) for i in range(1, 7))
+    assert sorted(robot.actuated_joint_names) == sorted(      # the node's joint_states names
+        f'leg{leg}_joint{i}' for leg in range(1, 7) for i in range(1, 7))
     dynamics = InverseDynamics(model)
     rng = np.random.default_rng(3)
     motion = SinusoidalMotion.random(rng, max_translation=(0.01, 0.01, 0.008))
