@@ -21,10 +21,10 @@ LAYERS = {'csv_io': 1, 'rosbag_io': 1,
           'solve': 2, 'input_bags': 2, 'replay': 2, 'live_replay': 2, 'compare': 2,
           'plot': 2, 'demo': 2, 'node': 2, 'executor': 2,
           'describe': 2, 'plant': 2, 'simulate': 2,
-          'cli': 3}
+          'cli': 3, 'cli_twin': 3}
 SAME_LAYER = {'live_replay': {'replay'}, 'demo': {'input_bags', 'replay', 'live_replay', 'plot'},
               'node': {'executor'}, 'rosbag_io': set(), 'csv_io': set(),
-              'plant': {'describe'}, 'simulate': {'plant'}}
+              'plant': {'describe'}, 'simulate': {'plant'}, 'cli': {'cli_twin'}}
 ROS_PACKAGES = {'rclpy', 'rcl_interfaces', 'std_msgs', 'geometry_msgs', 'sensor_msgs',
                 'diagnostic_msgs', 'builtin_interfaces', 'trajectory_msgs'}
 
