@@ -63,12 +63,14 @@ setup(
         ('share/' + package_name, ['package.xml']),
         ('share/' + package_name + '/config', glob('config/*.yaml')),
         ('share/' + package_name + '/launch', glob('launch/*.launch.py')),
+        ('share/' + package_name + '/urdf', glob('urdf/*.urdf')),
     ],
     install_requires=['setuptools', 'numpy', 'scipy', 'pyyaml', 'numba'],
     extras_require={
         'ros': ROS_WHEELS,
         'bag': [ROSBAGS],
         'plot': ['matplotlib'],
+        'sim': ['mujoco', 'yourdfpy', 'matplotlib'],     # the twin (doc/twin.md)
         'test': ['pytest', 'hypothesis', ROSBAGS, 'matplotlib', *LINTERS],
     },
     zip_safe=False,                  # the compiled kernels are kept beside the sources

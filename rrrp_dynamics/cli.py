@@ -12,6 +12,9 @@ The command line, ``rrrp-dynamics``: the top of the package (nothing imports it)
     rrrp-dynamics plot BAG_OR_CSV --out FILE.png [--compare OTHER_BAG_OR_CSV]
     rrrp-dynamics demo [--out DIR] [--rate HZ] [--ready-timeout S]
     rrrp-dynamics compile [--check]
+    rrrp-dynamics describe --format urdf|mjcf [--model FILE] [--output FILE] [--drive]
+    rrrp-dynamics simulate [--trajectory paper|FILE.csv] [--condition N] [--speed S]
+                           [--controller pd,pd+ff,ff] [--rate HZ] [--delay N] [--out DIR] ...
 
 Builds the argparse parser, registers every subcommand and turns its options into calls of
 the tools (``solve``, ``input_bags``, ``replay``, ``live_replay``, ``compare``, ``plot``,
@@ -40,6 +43,7 @@ from . import demo as demo_tool
 from . import kernel_cache
 from . import plot as plot_tool
 from . import setpoints
+from .cli_twin import add_twin_commands
 from .csv_io import INPUT_COLUMNS, InputFileError, OUTPUT_COLUMNS, write_forces_csv
 from .dynamics import FORMULATIONS, InverseDynamics, SOLVERS
 from .errors import ModelError
@@ -53,7 +57,7 @@ from .solve import paper_forces, result_header, solve_file
 
 
 #: Commands that never run a kernel (no compile before them).
-_NO_KERNELS = ('compare', 'plot', 'compile')
+_NO_KERNELS = ('compare', 'plot', 'compile', 'describe')
 
 
 def main(argv=None) -> int:
@@ -112,6 +116,7 @@ def build_parser() -> argparse.ArgumentParser:
     compile_kernels.add_argument('--check', action='store_true',
                                  help='only say whether they are compiled (exit 1: not yet)')
     compile_kernels.set_defaults(run=run_compile)
+    add_twin_commands(sub)
     return parser
 
 
