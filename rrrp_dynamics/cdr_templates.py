@@ -204,17 +204,37 @@ class JointTrajectoryMessage:
         self._stamp = writer.fields['stamp']
         if (len(self._head) + 4 - 4) % 8:       # the points must start 8-aligned
             raise ValueError('joint names that misalign the points')
+        # The message is written into one buffer kept between calls, its padding and counts
+        # written once: a fresh buffer of a long trajectory costs its page faults each time,
+        # and the bytes are made while the GIL is held.
+        self._buffer = bytearray()
+        self._points = np.zeros(0, _TRAJECTORY_POINT)
+        self._room(64)
+
+    def _room(self, count: int):
+        if count <= len(self._points):
+            return
+        start = len(self._head) + _U32.size
+        self._points = None                     # releases the old buffer's export
+        self._buffer = bytearray(start + count * _TRAJECTORY_POINT.itemsize)
+        self._points = np.frombuffer(self._buffer, _TRAJECTORY_POINT, offset=start)
+        for name in ('positions', 'velocities', 'accelerations', 'effort'):
+            self._points[name + '_count'] = 6
 
     def serialized(self, stamp_ns: int, positions, velocities, accelerations, effort,
                    times) -> bytes:
         """Points k = 0…N−1 from rows k of the (N, 6) arrays, times (N, 2): sec, nanosec."""
         count = len(times)
+        self._room(count)
         head = self._head
         _STAMP.pack_into(head, self._stamp, *divmod(stamp_ns, NS))
-        points = np.zeros(count, _TRAJECTORY_POINT)
+        buffer, start = self._buffer, len(head)
+        buffer[:start] = head
+        _U32.pack_into(buffer, start, count)
+        points = self._points[:count]
         for name, values in (('positions', positions), ('velocities', velocities),
                              ('accelerations', accelerations), ('effort', effort)):
-            points[name + '_count'] = 6
             points[name] = values
         points['sec'], points['nanosec'] = times[:, 0], times[:, 1]
-        return bytes(head) + _U32.pack(count) + points.tobytes()
+        end = start + _U32.size + count * _TRAJECTORY_POINT.itemsize
+        return memoryview(buffer)[:end].tobytes()

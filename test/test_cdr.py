@@ -325,6 +325,24 @@ def test_feedforward_trajectory_is_an_rclpy_message(points, wire):
     assert_rclpy_bytes(data, back, wire)
 
 
+def test_one_trajectory_template_serves_trajectories_of_any_length_in_turn(wire):
+    # its buffer is kept between calls: a shorter message after a longer one, and a longer
+    # one after that (the buffer grows), each the bytes rclpy makes of the same message
+    message = cdr.JointTrajectoryMessage(contract.ACTUATOR_NAMES)
+    rng = np.random.default_rng(19)
+    for points in (300, 2, 0, 70, 1000):
+        arrays = [rng.normal(size=(points, 6)) for _ in range(4)]
+        times = np.stack([rng.integers(0, 9, points), rng.integers(0, SEC, points)], axis=1)
+        data = message.serialized(points * SEC + 1, *arrays, times)
+        back = deserialize_message(data, JointTrajectory)
+        assert len(back.points) == points
+        assert (back.header.stamp.sec, back.header.stamp.nanosec) == (points, 1)
+        for k, point in enumerate(back.points):
+            np.testing.assert_array_equal(point.effort, arrays[3][k])
+            assert (point.time_from_start.sec, point.time_from_start.nanosec) == tuple(times[k])
+        assert_rclpy_bytes(data, back, wire)
+
+
 def test_wrench_stamped_messages_are_rclpy_messages(wire):
     frames = [f'leg{j}_joint{i}' for j in range(1, 7) for i in (1, 2, 4, 5, 6)]
     messages = cdr.WrenchStampedMessages(frames)
