@@ -6,18 +6,18 @@ input vector and calls one compiled kernel (``newton_euler.solve_rows`` on that 
 validation, IK, link motion, the Newton–Euler system A·x = b of paper Eqs. 14–24 and its
 solve); errors come back as status codes and are raised here as the typed errors of
 ``errors``.  ``solve_batch`` runs the same kernel over contiguous parts of a table in
-threads of its own (the kernel releases the GIL).  Numbering of the
-unknowns and the equations: see ``newton_euler``.  The sparsity pattern of A (CSC) is built
-once, here, with numpy; the ``direct`` solver factorises A with scipy's sparse LU.
+threads of its own (the kernel releases the GIL).  The numbering of the unknowns, the
+equations and the input vector is ``system_layout``'s, which also builds the sparsity
+pattern of A (CSC); the ``direct`` solver factorises A with scipy's sparse LU.  The kernels
+take the model and a stream as named tuples (``kernel_state``).  The results are
+``results``'; the argument checks ``input_checks``'.
 
-Core (no ROS): imports ``errors``, ``model``, ``rotation``, ``kinematics``,
-``newton_euler``, ``drive``; numba and scipy.
+Core (no ROS): imports ``drive``, ``errors``, ``input_checks``, ``kernel_state``,
+``kinematics``, ``model``, ``newton_euler``, ``results``, ``rotation``, ``system_layout``;
+numba and scipy.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
-from functools import cached_property
-import math
 import threading
 import time
 
@@ -25,18 +25,27 @@ import numba
 import numpy as np
 
 from . import newton_euler as ne
-from .drive import check_torque_limit, motor_outputs, MotorOutputs
+from .drive import check_torque_limit, motor_outputs
 from .errors import InputError, KinematicsError, SolverError
-from .kinematics import (INFO_SIZE, LegKinematics, LegMotion, MOTION_SIZE,
-                         raise_kinematics_error)
+from .input_checks import (motor_torque_bound, orientation_of, put_orientation, put_orientations,
+                           vector)
+from .kernel_state import checked, ModelArrays, StreamState
+from .kinematics import INFO_SIZE, LegKinematics, LegMotion, raise_kinematics_error
 from .model import default_model, Model, N_LEGS
+from .results import batch_fields, BatchResult, DynamicsResult
 from .rotation import QUATERNION_NORM_TOLERANCE
+from .system_layout import (FINITE_FIELD_NAMES, FINITE_FIELDS, INPUT, INPUT_SIZE, JOINT_BLOCKS,
+                            JOINT_FRAMES as _JOINT_FRAMES, JOINT_NUMBERS, OUT_FORCES, out_size,
+                            OUT_X, ROW_SIZE, sparsity_pattern, STAT_ITERATIONS, STAT_RESIDUAL,
+                            STAT_ROWS, STATS_SIZE, system_size)
+
+__all__ = ['BatchResult', 'DynamicsResult', 'FORMULATIONS', 'InverseDynamics',
+           'JOINT_FRAMES', 'JOINT_NUMBERS', 'SOLVERS', 'warm_up']
 
 FORMULATIONS = ('exact', 'paper')
 SOLVERS = ('gmres', 'direct', 'block')
 #: Frame index (0-based) of the joints that carry unknowns: joints 1, 2, 4, 5, 6.
-JOINT_FRAMES = list(ne.JOINT_FRAMES)
-JOINT_NUMBERS = (1, 2, 4, 5, 6)
+JOINT_FRAMES = list(_JOINT_FRAMES)
 _LEG_LINKS = ('L1', 'L2', 'L3', 'L4', 'L5')
 _SOLVER_CODES = {'gmres': ne.GMRES, 'direct': ne.DIRECT, 'block': ne.BLOCK}
 #: solve_batch gives each thread a contiguous chunk of at least this many rows (a chunk
@@ -45,92 +54,9 @@ _SOLVER_CODES = {'gmres': ne.GMRES, 'direct': ne.DIRECT, 'block': ne.BLOCK}
 BATCH_MIN_ROWS = 256
 #: solve_batch's threads by default: NUMBA_NUM_THREADS, else the CPUs numba sees.
 BATCH_THREADS = numba.config.NUMBA_NUM_THREADS
-_NO_ROWS = np.empty((0, ne.ROW_SIZE))
-
-
-def force_column(joint_block: int, leg: int, component: int) -> int:
-    """Column of f_ij (joint_block 0..4 for joints 1, 2, 4, 5, 6; leg 0..5) in x."""
-    return 18 * joint_block + 3 * leg + component
-
-
-def moment_column(joint_block: int, leg: int, axis: int) -> int:
-    """Column of τ_ijx (axis 0) or τ_ijy (axis 1) in x."""
-    return 90 + 12 * joint_block + 2 * leg + axis
-
-
-def axial_moment_column(leg: int) -> int:
-    """Column of τ_4jz (exact formulation only)."""
-    return 150 + leg
-
-
-class _MotorResult:
-    """The motor outputs of a result with a drive (issue 12); None without one."""
-
-    @property
-    def motor_torques(self):
-        """τ_m (N·m), legs last."""
-        return None if self.motor is None else self.motor.torque
-
-    @property
-    def motor_currents(self):
-        """i_m (A), legs last; None without a drive or its torque_constant."""
-        return None if self.motor is None else self.motor.current
-
-
-@dataclass(frozen=True)
-class DynamicsResult(_MotorResult):
-    """
-    Everything one setpoint gives.
-
-    Everything one setpoint gives; joints are ordered 1, 2, 4, 5, 6 (JOINT_NUMBERS).
-    The joint wrenches are computed from x when first asked for.
-    """
-
-    actuator_forces: np.ndarray   # (6,) f_4jz = f_4j·Z_4j (N), positive pushes the platform out
-    motion: LegMotion             # joint values, rates, link motion
-    x: np.ndarray                 # the raw solution of A·x = b
-    solver_iterations: int
-    residual: float               # ‖A·x − b‖ / ‖b‖
-    motor: MotorOutputs | None = None  # (6,) θ_m, ω_m, τ_m, … with a drive in the model
-
-    @property
-    def q(self):
-        return self.motion.q
-
-    @cached_property
-    def joint_forces(self) -> np.ndarray:
-        """(6, 5, 3) f_ij on L_ij by L_(i−1)j at O_ij, in B (N)."""
-        return self.x[:90].reshape(5, N_LEGS, 3).transpose(1, 0, 2)
-
-    @cached_property
-    def joint_moments(self) -> np.ndarray:
-        """(6, 5, 3) τ_ij about O_ij, in B (N·m): τx X + τy Y (+ τ_4jz Z_4j, exact)."""
-        components = self.x[90:150].reshape(5, N_LEGS, 2).transpose(1, 0, 2)
-        axes = self.motion.rotation[:, JOINT_FRAMES]
-        moments = (axes[..., :2] @ components[..., None])[..., 0]
-        if len(self.x) > 150:
-            moments[:, 2] += self.x[150:, None] * axes[:, 2, :, 2]
-        return moments
-
-    @cached_property
-    def joint_wrenches(self) -> np.ndarray:
-        """(6, 5, 6) (force, moment) of each joint in its own frame F_ij: Rᵀf, Rᵀτ."""
-        axes = self.motion.rotation[:, JOINT_FRAMES]
-        return np.concatenate([(self.joint_forces[..., None, :] @ axes)[..., 0, :],
-                               (self.joint_moments[..., None, :] @ axes)[..., 0, :]], axis=2)
-
-
-@dataclass(frozen=True)
-class BatchResult(_MotorResult):
-    """Actuator forces of N setpoints (``InverseDynamics.solve_batch``)."""
-
-    actuator_forces: np.ndarray   # (N, 6) N
-    q: np.ndarray                 # (N, 6, 6) joint values
-    solver_iterations: np.ndarray  # (N,)
-    residual: np.ndarray          # (N,) ‖A·x − b‖ / ‖b‖
-    qd: np.ndarray                # (N, 6, 6) joint rates
-    qdd: np.ndarray               # (N, 6, 6) joint accelerations
-    motor: MotorOutputs | None = None  # (N, 6) θ_m, ω_m, τ_m, … with a drive in the model
+_NO_ROWS = np.empty((0, ROW_SIZE))
+_POSITION, _TWIST, _ACCELERATION = INPUT['position'], INPUT['twist'], INPUT['acceleration']
+_WRENCH, _GRAVITY, _QUATERNION = INPUT['wrench'], INPUT['gravity'], INPUT['quaternion']
 
 
 def _setting(index, doc):
@@ -172,40 +98,50 @@ class InverseDynamics:
                                         if max_actuator_force is None else max_actuator_force)
         if not self.max_actuator_force > 0:
             raise ValueError(f'max_actuator_force must be > 0, got {max_actuator_force!r}')
-        self.max_motor_torque = _motor_torque_bound(self.model, max_motor_torque)
+        self.max_motor_torque = motor_torque_bound(self.model, max_motor_torque)
         self.kinematics = LegKinematics(self.model)
-        self.size = 156 if formulation == 'exact' else 150
-        self._build_pattern()
+        self.size = system_size(formulation == 'exact')
         links = [self.model.links[name] for name in _LEG_LINKS]
         platform = self.model.links['MP']
-        self._model_arrays = self.kinematics.constants + (
-            np.array([link.mass for link in links]),                       # (5,)
-            np.array([link.inertia for link in links], float),             # (5, 3)
-            np.array([platform.mass, *platform.com, *platform.inertia], float),
-            self._src, self._sign, self._indices, self._indptr,
-            self._settings, _SOLVER_CODES[solver],
-            formulation == 'exact')
+        src, sign, indices, indptr = sparsity_pattern(formulation == 'exact')
+        self._model_arrays = checked(ModelArrays(
+            legs=self.kinematics.geometry,
+            mass=np.array([link.mass for link in links], float),
+            inertia=np.array([link.inertia for link in links], float),
+            platform=np.array([platform.mass, *platform.com, *platform.inertia], float),
+            src=src, sign=sign, indices=indices, indptr=indptr, settings=self._settings,
+            solver=_SOLVER_CODES[solver], exact=formulation == 'exact'))
         # The stream's state and work arrays (the kernel fills them in place).
         self._stream = self._new_stream(self.kinematics.warm, self.kinematics.warm_inverse)
-        (_, _, self._q_history, self._counters, self._history, *self._preconditioner,
-         self._data, self._rhs) = self._stream
-        self._kernel_arguments = self._model_arrays + self._stream
-        self._out_size = MOTION_SIZE + 6 + self.size      # motion, actuator forces, x
-        self._inputs = np.zeros((1, ne.INPUT_SIZE))
-        self._stats = np.zeros(ne.STATS_SIZE)
+        self._out_size = out_size(formulation == 'exact')   # motion, actuator forces, x
+        self._inputs = np.zeros((1, INPUT_SIZE))
+        self._stats = np.zeros(STATS_SIZE)
         self._info = np.zeros(INFO_SIZE)
         self.reset()
 
-    def _new_stream(self, q_warm, inverse_warm):
-        """Return a new stream's state and work arrays in the kernel's order (cold)."""
-        return ((q_warm, inverse_warm, np.zeros((3, N_LEGS * 6)),    # the last IK solutions
-                 np.zeros(ne.COUNTERS, dtype=np.int64), np.zeros((3, self.size)))
-                + (np.zeros((N_LEGS, 5, 3)), np.zeros((N_LEGS, 5, 3, 3)),   # preconditioner
-                   np.zeros((N_LEGS, ne.LEG_UNKNOWNS, ne.LEG_UNKNOWNS)),
-                   np.zeros((N_LEGS, ne.LEG_UNKNOWNS), dtype=np.int64),
-                   np.zeros((N_LEGS, ne.LEG_UNKNOWNS)), np.zeros((6, 6)),
-                   np.zeros(6, dtype=np.int64))
-                + (np.zeros(len(self._src)), np.zeros(self.size)))   # A's values, b
+    def _new_stream(self, q_warm, inverse_warm) -> StreamState:
+        """Return a new stream's state and work arrays (cold)."""
+        unknowns = ne.LEG_UNKNOWNS
+        return checked(StreamState(
+            q_warm=q_warm, inverse_warm=inverse_warm,
+            q_history=np.zeros((3, N_LEGS * 6)),               # the last IK solutions
+            counters=np.zeros(ne.COUNTERS, dtype=np.int64), history=np.zeros((3, self.size)),
+            joint_origins=np.zeros((N_LEGS, JOINT_BLOCKS, 3)),  # the preconditioner
+            joint_axes=np.zeros((N_LEGS, JOINT_BLOCKS, 3, 3)),
+            leg_lu=np.zeros((N_LEGS, unknowns, unknowns)),
+            leg_pivots=np.zeros((N_LEGS, unknowns), dtype=np.int64),
+            leg_n=np.zeros((N_LEGS, unknowns)), platform_lu=np.zeros((N_LEGS, N_LEGS)),
+            platform_pivots=np.zeros(N_LEGS, dtype=np.int64),
+            data=np.zeros(len(self._model_arrays.src)), rhs=np.zeros(self.size)))
+
+    @property
+    def _counters(self):
+        return self._stream.counters
+
+    @property
+    def _preconditioner(self):
+        """Return the stream's preconditioner arrays (newton_euler.block_factor's order)."""
+        return self._stream.preconditioner
 
     def reset(self):
         """Forget warm starts: the next setpoint starts IK at q_home and GMRES at x = 0."""
@@ -222,62 +158,11 @@ class InverseDynamics:
         """How often GMRES's preconditioner (or ``block``'s elimination) was factorised."""
         return int(self._counters[ne.FACTORISATIONS])
 
-    # ----- the sparsity pattern (built once) ------------------------------------------
-    def _build_pattern(self):
-        """A's entries as gathers from a value vector [1, r_ij (6·5·3), R_ij (6·5·9)]."""
-        one, r0, ax0 = 0, 1, 1 + 90
-        r_src = lambda j, k, c: r0 + (j * 5 + k) * 3 + c                       # noqa: E731
-        ax_src = lambda j, k, c, axis: ax0 + ((j * 5 + k) * 3 + c) * 3 + axis  # noqa: E731
-        # skew(r) entries (row, col, component of r, sign): [r]× f = r × f
-        skew = ((0, 1, 2, -1), (0, 2, 1, 1), (1, 0, 2, 1), (1, 2, 0, -1), (2, 0, 1, -1),
-                (2, 1, 0, 1))
-        rows, cols, src, sign = [], [], [], []
-
-        def add(row, col, source, s):
-            rows.append(row), cols.append(col), src.append(source), sign.append(s)
-
-        exact = self.formulation == 'exact'
-        for j in range(N_LEGS):
-            for body in range(4):                        # L1, L_s, L4, L5: joints body, body+1
-                for c in range(3):                       # Eq. 18, Newton: f_in − f_out
-                    add(18 * body + 3 * j + c, force_column(body, j, c), one, 1.0)
-                    add(18 * body + 3 * j + c, force_column(body + 1, j, c), one, -1.0)
-                row = 75 + 18 * body + 3 * j             # Eq. 18, Euler about O_B
-                for k, s in ((body, 1.0), (body + 1, -1.0)):
-                    for a, b, comp, sg in skew:          # r̃_B,i·f_i
-                        add(row + a, force_column(k, j, b), r_src(j, k, comp), s * sg)
-                    for c in range(3):                   # τ_i = τ_ix X_i + τ_iy Y_i
-                        add(row + c, moment_column(k, j, 0), ax_src(j, k, c, 0), s)
-                        add(row + c, moment_column(k, j, 1), ax_src(j, k, c, 1), s)
-                if exact and body in (1, 2):             # τ_4jz Z_4j: out of L_s, into L4
-                    for c in range(3):
-                        add(row + c, axial_moment_column(j), ax_src(j, 2, c, 2),
-                            -1.0 if body == 1 else 1.0)
-            for c in range(3):                           # Eq. 20, Newton: Σ f_6j
-                add(72 + c, force_column(4, j, c), one, 1.0)
-            for a, b, comp, sg in skew:                  # Eq. 20, Euler: Σ r̃_B,6j f_6j + τ_6j
-                add(147 + a, force_column(4, j, b), r_src(j, 4, comp), sg)
-            for c in range(3):
-                add(147 + c, moment_column(4, j, 0), ax_src(j, 4, c, 0), 1.0)
-                add(147 + c, moment_column(4, j, 1), ax_src(j, 4, c, 1), 1.0)
-            if exact:                                    # L3 axial: Z_3·(−τ_4j) = −τ_4jz
-                add(150 + j, axial_moment_column(j), one, -1.0)
-        rows, cols = np.array(rows), np.array(cols)
-        order = np.lexsort((rows, cols))                 # CSC order: by column, then row
-        if np.any((np.diff(cols[order]) == 0) & (np.diff(rows[order]) == 0)):
-            raise AssertionError('duplicate entries in the sparsity pattern')
-        self._src = np.array(src, dtype=np.int64)[order]
-        self._sign = np.array(sign)[order]
-        indptr = np.searchsorted(cols[order], np.arange(self.size + 1))
-        # A in CSC form: the kernel fills the values (scipy is loaded for ``direct`` only).
-        self._data = np.zeros(len(order))
-        self._indices = rows[order].astype(np.int64)
-        self._indptr = indptr.astype(np.int64)
-
     def _matrix(self):
         """Return A as a scipy CSC matrix that shares the values the kernel fills."""
         import scipy.sparse as sp
-        return sp.csc_matrix((self._data, self._indices, self._indptr),
+        model = self._model_arrays
+        return sp.csc_matrix((self._stream.data, model.indices, model.indptr),
                              shape=(self.size, self.size))
 
     def linear_system(self):
@@ -287,7 +172,7 @@ class InverseDynamics:
         (A, b) of the last setpoint solved: a copy of A (scipy CSC) and of b (the
         benchmark's literal paper pipeline solves them with scipy's GMRES).
         """
-        return self._matrix().copy(), self._rhs.copy()
+        return self._matrix().copy(), self._stream.rhs.copy()
 
     # ----- one setpoint ----------------------------------------------------------------
     def solve(self, position, orientation, twist, accel, wrench=None, gravity=None
@@ -303,31 +188,31 @@ class InverseDynamics:
         of the instance's gravity.  Raises InputError, KinematicsError or SolverError.
         """
         inputs = self._inputs[0]
-        inputs[0:3] = _vector(position, 3, 'position')
-        inputs[12:18] = _vector(twist, 6, 'twist')
-        inputs[18:24] = _vector(accel, 6, 'acceleration')
+        inputs[_POSITION] = vector(position, 3, 'position')
+        inputs[_TWIST] = vector(twist, 6, 'twist')
+        inputs[_ACCELERATION] = vector(accel, 6, 'acceleration')
         if wrench is None:
-            inputs[24:30] = 0.0
+            inputs[_WRENCH] = 0.0
         else:
-            inputs[24:30] = _vector(wrench, 6, 'wrench')
-        inputs[30:33] = self.gravity if gravity is None else _vector(gravity, 3, 'gravity')
-        kind = _put_orientation(inputs, orientation)
+            inputs[_WRENCH] = vector(wrench, 6, 'wrench')
+        inputs[_GRAVITY] = self.gravity if gravity is None else vector(gravity, 3, 'gravity')
+        kind = put_orientation(inputs, orientation)
         out = np.empty(self._out_size)
         kernel = ne.solve_rows.compiled()
-        status = kernel(self._inputs, kind, *self._kernel_arguments, 0, 1, out, self._stats,
-                        self._info, _NO_ROWS)
+        status = kernel(self._inputs, kind, self._model_arrays, self._stream, 0, 1, out,
+                        self._stats, self._info, _NO_ROWS)
         if status == ne.NEEDS_FACTORISATION:
             status = self._solve_direct(out)
         if status != ne.OK:
             self._raise(status, self._info, inputs)
-        forces, motion = out[MOTION_SIZE:MOTION_SIZE + 6], LegMotion(out[:MOTION_SIZE])
+        forces, motion = out[OUT_FORCES:OUT_X], LegMotion(out[:OUT_FORCES])
         motor = (None if self.model.drive is None
                  else self._motor(forces, motion.q, motion.qd, motion.qdd))
-        return DynamicsResult(forces, motion, out[MOTION_SIZE + 6:], int(self._stats[0]),
-                              float(self._stats[1]), motor)
+        return DynamicsResult(forces, motion, out[OUT_X:], int(self._stats[STAT_ITERATIONS]),
+                              float(self._stats[STAT_RESIDUAL]), motor)
 
     def _motor(self, actuator, q, qd, qdd):
-        """Apply the drive law to the actuator joint (issue 12), within max_motor_torque."""
+        """Apply the drive law to the actuator joint, within max_motor_torque."""
         motor = motor_outputs(self.model.drive, actuator, q[..., 3], qd[..., 3], qdd[..., 3])
         check_torque_limit(motor, self.max_motor_torque)
         return motor
@@ -336,13 +221,12 @@ class InverseDynamics:
         """Solve with scipy's sparse LU of the A the kernel assembled (``direct``)."""
         import scipy.sparse.linalg as spla
         try:
-            out[MOTION_SIZE + 6:] = spla.splu(self._matrix()).solve(self._rhs)
+            out[OUT_X:] = spla.splu(self._matrix()).solve(self._stream.rhs)
         except RuntimeError as err:                      # "Factor is exactly singular"
             self._counters[ne.HISTORY] = 0
             raise SolverError(f'the Newton–Euler matrix is singular ({err})') from None
         kernel = ne.complete_setpoint.compiled()
-        return kernel(out, self._rhs, self._indptr, self._indices, self._data, self._settings,
-                      self._counters, self._history, self._stats, self._info)
+        return kernel(self._model_arrays, self._stream, out, self._stats, self._info)
 
     def solve_batch(self, positions, orientations, twists, accels, wrenches=None,
                     gravity=None, *, threads: int | None = None) -> BatchResult:
@@ -357,24 +241,16 @@ class InverseDynamics:
         solves one row after the other.  Raises the error of the first bad row in row
         order; the error's ``row`` attribute is that row's index.
         """
-        positions = _vector(positions, 3, 'position', batch=True)
+        positions = vector(positions, 3, 'position', batch=True)
         count = positions.shape[0]
-        inputs = np.empty((count, ne.INPUT_SIZE))
-        inputs[:, 0:3] = positions
-        inputs[:, 12:18] = _vector(twists, 6, 'twist', count)
-        inputs[:, 18:24] = _vector(accels, 6, 'acceleration', count)
-        inputs[:, 24:30] = 0.0 if wrenches is None else _vector(wrenches, 6, 'wrench', count)
-        inputs[:, 30:33] = self.gravity if gravity is None else _vector(gravity, 3, 'gravity')
-        orientations = _floats(orientations, 'orientation')
-        if orientations.shape == (count, 4):
-            kind = 0
-            inputs[:, 3:7] = orientations
-        elif orientations.shape == (count, 3, 3):
-            kind = 1
-            inputs[:, 3:12] = orientations.reshape(count, 9)
-        else:
-            raise InputError(f'orientation must be quaternions {(count, 4)} or rotation '
-                             f'matrices {(count, 3, 3)}, got shape {orientations.shape}')
+        inputs = np.empty((count, INPUT_SIZE))
+        inputs[:, _POSITION] = positions
+        inputs[:, _TWIST] = vector(twists, 6, 'twist', count)
+        inputs[:, _ACCELERATION] = vector(accels, 6, 'acceleration', count)
+        inputs[:, _WRENCH] = 0.0 if wrenches is None else vector(wrenches, 6, 'wrench', count)
+        inputs[:, _GRAVITY] = (self.gravity if gravity is None
+                               else vector(gravity, 3, 'gravity'))
+        kind = put_orientations(inputs, orientations)
         threads = BATCH_THREADS if threads is None else int(threads)
         if threads < 1:
             raise ValueError(f'threads must be ≥ 1, got {threads}')
@@ -386,7 +262,7 @@ class InverseDynamics:
             return BatchResult(forces, q, iterations, residual, qd, qdd,
                                None if self.model.drive is None
                                else self._motor(forces, q, qd, qdd))
-        rows = np.empty((count, ne.ROW_SIZE))
+        rows = np.empty((count, ROW_SIZE))
         chunks = max(1, min(count // BATCH_MIN_ROWS, threads))
         bounds = np.linspace(0, count, chunks + 1).round().astype(np.int64)
         outcomes = [None] * chunks      # (status, first row not done, info) or an exception
@@ -397,10 +273,10 @@ class InverseDynamics:
             try:
                 stream = self._new_stream(self.model.q_home.astype(float),
                                           np.empty((N_LEGS, 6, 6)))
-                stats, info = np.zeros(ne.STATS_SIZE), np.zeros(INFO_SIZE)
-                status = kernel(inputs, kind, *self._model_arrays, *stream, start, stop,
+                stats, info = np.zeros(STATS_SIZE), np.zeros(INFO_SIZE)
+                status = kernel(inputs, kind, self._model_arrays, stream, start, stop,
                                 np.empty(self._out_size), stats, info, rows)
-                outcomes[chunk] = (status, start + int(stats[2]), info)
+                outcomes[chunk] = (status, start + int(stats[STAT_ROWS]), info)
             except BaseException as err:    # noqa: B036 — re-raised in the calling thread
                 outcomes[chunk] = err
 
@@ -418,11 +294,7 @@ class InverseDynamics:
                 raise outcome
         failed = [outcome for outcome in outcomes if outcome[0] != ne.OK]
         bad = failed[0][1] if failed else count
-        fields = [rows[:, a:b] for a, b in zip(ne.ROW_OFFSETS, ne.ROW_OFFSETS[1:])]
-        forces = np.ascontiguousarray(fields[0])
-        q, qd, qdd = (np.ascontiguousarray(f).reshape(count, N_LEGS, 6) for f in fields[1:4])
-        iterations = fields[4][:, 0].astype(np.int64)
-        residual = np.ascontiguousarray(fields[5][:, 0])
+        forces, q, qd, qdd, iterations, residual = batch_fields(rows)
         motor = None
         if self.model.drive is not None:     # the rows before the first failure, in order
             motor = motor_outputs(self.model.drive, forces[:bad], q[:bad, :, 3],
@@ -451,10 +323,10 @@ class InverseDynamics:
                                  max_actuator_force=self.max_actuator_force,
                                  max_motor_torque=self.max_motor_torque)
         for row, values in enumerate(inputs):
-            orientation = values[3:7] if kind == 0 else values[3:12].reshape(3, 3)
             try:
-                result = stream.solve(values[0:3], orientation, values[12:18],
-                                      values[18:24], values[24:30], values[30:33])
+                result = stream.solve(values[_POSITION], orientation_of(values, kind),
+                                      values[_TWIST], values[_ACCELERATION], values[_WRENCH],
+                                      values[_GRAVITY])
             except (InputError, KinematicsError, SolverError) as err:
                 err.row = row
                 raise
@@ -466,13 +338,13 @@ class InverseDynamics:
     def _raise(self, status, info, inputs):
         """Raise the typed error of a kernel's status code (info and inputs say more)."""
         if status == ne.NON_FINITE:
-            name = ('position', 'twist', 'acceleration', 'wrench', 'gravity')[int(info[0])]
-            start, stop = ne.FINITE_FIELDS[int(info[0])]
+            name = FINITE_FIELD_NAMES[int(info[0])]
+            start, stop = FINITE_FIELDS[int(info[0])]
             raise InputError(f'{name} has a non-finite value: {inputs[start:stop].tolist()}',
                              'non_finite')
         if status == ne.NON_FINITE_QUATERNION:
-            raise InputError(f'quaternion has a non-finite value: {inputs[3:7].tolist()}',
-                             'non_finite')
+            raise InputError('quaternion has a non-finite value: '
+                             f'{inputs[_QUATERNION].tolist()}', 'non_finite')
         if status == ne.BAD_QUATERNION:
             raise InputError(f'quaternion norm is {info[1]:.9g}, not 1 (tolerance '
                              f'{QUATERNION_NORM_TOLERANCE:g})', 'bad_quaternion')
@@ -516,53 +388,3 @@ def warm_up(model: Model | None = None):
         dynamics.solve_batch(np.tile(home, (2, 1)), np.tile([0.0, 0.0, 0.0, 1.0], (2, 1)),
                              np.zeros((2, 6)), np.zeros((2, 6)))
     return time.perf_counter() - start
-
-
-def _motor_torque_bound(model, bound):
-    """max_motor_torque: None or 0 = no bound; a bound needs a drive in the model."""
-    if bound is None or bound == 0:
-        return None
-    if not (bound > 0 and math.isfinite(bound)):
-        raise ValueError(f'max_motor_torque must be finite and ≥ 0, got {bound!r}')
-    if model.drive is None:
-        raise ValueError(f'max_motor_torque {bound:g} N·m needs a drive: the model '
-                         f'{model.source} has no actuator.drive section')
-    return float(bound)
-
-
-def _put_orientation(inputs, orientation):
-    """Copy a quaternion (kind 0) or a rotation matrix (kind 1) into the inputs."""
-    arr = _floats(orientation, 'orientation')
-    if arr.shape == (4,):
-        inputs[3:7] = arr
-        return 0
-    if arr.shape == (3, 3):
-        inputs[3:12] = arr.ravel()
-        return 1
-    raise InputError(f'orientation must be quaternions (4,) or rotation matrices (3, 3), '
-                     f'got shape {arr.shape}')
-
-
-def _vector(value, size, name, batch=None):
-    """Return a float array of shape (size,), or (N, size) with batch=N (True: any N)."""
-    if (batch is None and type(value) is np.ndarray and value.dtype == np.float64
-            and value.shape == (size,)):
-        return value                   # the usual case of a stream, without a conversion
-    arr = _floats(value, name)
-    if batch is None:
-        expected_ok = arr.shape == (size,)
-        expected = f'{size} components'
-    else:
-        expected_ok = (arr.ndim == 2 and arr.shape[1] == size
-                       and (batch is True or arr.shape[0] == batch))
-        expected = f'shape (N, {size})' if batch is True else f'shape ({batch}, {size})'
-    if not expected_ok:
-        raise InputError(f'{name} must have {expected}, got shape {arr.shape}')
-    return arr
-
-
-def _floats(value, name):
-    try:
-        return np.asarray(value, dtype=float)
-    except (TypeError, ValueError) as err:
-        raise InputError(f'{name} must be real numbers ({err})') from None

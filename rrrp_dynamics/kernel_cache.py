@@ -47,8 +47,17 @@ import numba
 from numba import njit
 
 PACKAGE_DIR = Path(__file__).resolve().parent
-#: The modules whose code is compiled into the kernels (or shapes them: this one).
-KERNEL_MODULES = ('rotation', 'model', 'kinematics', 'newton_euler', 'kernel_cache')
+#: The modules whose code is compiled into the kernels (or shapes them: this one, the
+#: kernels' argument types).
+KERNEL_MODULES = ('rotation', 'model', 'system_layout', 'kernel_state', 'kinematics',
+                  'newton_euler', 'kernel_cache')
+#: numba's options of every kernel.  Not numba's own cache: it keys a function by its own
+#: file alone, so it would keep code inlined from a file edited since; the entry kernels are
+#: cached whole (``entry``).
+COMPILE_OPTIONS = {'error_model': 'numpy', 'fastmath': False}
+#: The functions only kernels call: without the Python and C wrappers numba would compile
+#: for each (less to compile; Python cannot call them, but their ``py_func`` can be).
+INNER_OPTIONS = {**COMPILE_OPTIONS, 'no_cpython_wrapper': True, 'no_cfunc_wrapper': True}
 MANIFEST = 'manifest.json'
 #: A cold compile of every kernel on the project's 2-core machine (doc/performance.md), for
 #: the estimate printed before a compile when no earlier compile here says better.

@@ -12,19 +12,23 @@ numba: inverse kinematics by Newton–Raphson (paper Eq. 2), joint rates and acc
 (Eqs. 3–5) and the motion of every link in B (Eqs. 9–13).  ``LegKinematics`` calls it from
 Python (the dynamics kernel calls it directly).
 
-Core (no ROS): imports ``errors``, ``model``, ``rotation``; numba.
+Core (no ROS): imports ``errors``, ``kernel_cache``, ``kernel_state``, ``model``,
+``rotation``, ``system_layout``; numba.
 """
 from __future__ import annotations
 
 import math
 
-from numba import njit
+from numba import njit, types
 import numpy as np
 
 from . import kernel_cache
 from .errors import KinematicsError
+from .kernel_state import checked, LegGeometry, prototype, signature
 from .model import Model, N_LEGS
 from .rotation import cross
+from .system_layout import (IK_ITERATIONS, MOTION_LAYOUT, MOTION_OFFSETS, MOTION_SIZE,
+                            motion_views, PLATFORM_CONDITION)
 
 ALPHA = np.deg2rad([0.0, 90.0, 90.0, 0.0, 90.0, 90.0])   # α_i of spec §3
 COS_ALPHA, SIN_ALPHA = np.cos(ALPHA), np.sin(ALPHA)
@@ -54,12 +58,7 @@ PLATFORM_SINGULARITY = 6
 #: info = [leg (0-based), figure, iterations, q of that leg (6)].
 INFO_SIZE = 9
 
-# Not numba's own cache: it keys a function by its own file alone, so it would keep code
-# inlined from a file edited since; the entry kernels are cached whole (kernel_cache).
-_COMPILE = {'error_model': 'numpy', 'fastmath': False}
-#: The functions only kernels call: without the Python and C wrappers numba would compile
-#: for each (less to compile; Python cannot call them).
-_INNER = {**_COMPILE, 'no_cpython_wrapper': True, 'no_cfunc_wrapper': True}
+_COMPILE, _INNER = kernel_cache.COMPILE_OPTIONS, kernel_cache.INNER_OPTIONS
 
 
 def entry(signature, **options):
@@ -71,7 +70,7 @@ def entry(signature, **options):
 def copy_into(dst, src):
     """dst[...] = src for C-contiguous arrays of one size, element by element."""
     # numba compiles every array-to-array slice assignment with a shape-mismatch error
-    # function of its own, which costs the cold compile about a second each.
+    # function of its own, which lengthens the cold compile.
     flat_dst, flat_src = dst.reshape(dst.size), src.reshape(src.size)
     for k in range(flat_src.size):
         flat_dst[k] = flat_src[k]
@@ -137,7 +136,7 @@ def invert(matrix, inverse, work):
     inverse undefined) when a pivot is zero or not finite.
     """
     n = matrix.shape[0]
-    for r in range(n):                  # (element by element: a slice copy costs ~20 ns)
+    for r in range(n):                  # element by element: a slice copy costs more
         for c in range(n):
             work[r, c] = matrix[r, c]
             inverse[r, c] = 1.0 if r == c else 0.0
@@ -289,7 +288,7 @@ def leg_rates(jac, jac_inv, lever, twist, accel, com_local, rot, org, qd, qdd, b
     end[0] = v[0] + w[1] * lever[2] - w[2] * lever[1]     # velocity of O_Pj: v + ω × r
     end[1] = v[1] + w[2] * lever[0] - w[0] * lever[2]
     end[2] = v[2] + w[0] * lever[1] - w[1] * lever[0]
-    for c in range(3):              # (element by element: a slice copy costs ~20 ns)
+    for c in range(3):              # element by element: a slice copy costs more
         end[3 + c] = w[c]
     for i in range(6):                                      # q̇ = J⁻¹·V_6 (Eq. 3)
         qd[i] = 0.0
@@ -340,31 +339,8 @@ def leg_rates(jac, jac_inv, lever, twist, accel, com_local, rot, org, qd, qdd, b
 
 
 # ----- all legs ------------------------------------------------------------------------
-#: The motion of one setpoint as one flat float array: the kernels' output, LegMotion's
-#: fields (conditions: the 6 legs', the platform's, the IK iterations).
-MOTION_LAYOUT = (('q', (6, 6)), ('qd', (6, 6)), ('qdd', (6, 6)), ('rotation', (6, 6, 3, 3)),
-                 ('origin', (6, 6, 3)), ('twist', (6, 6, 6)), ('twist_rate', (6, 6, 6)),
-                 ('com', (6, 5, 3)), ('com_acceleration', (6, 5, 3)), ('conditions', (8,)))
-MOTION_OFFSETS = tuple(int(sum(np.prod(shape) for _, shape in MOTION_LAYOUT[:k]))
-                       for k in range(len(MOTION_LAYOUT) + 1))
-MOTION_SIZE = MOTION_OFFSETS[-1]
-_AT = MOTION_OFFSETS
-
-
 @njit(**_INNER)
-def motion_views(out):
-    """Return the arrays of MOTION_LAYOUT as views of the flat buffer out."""
-    return (out[_AT[0]:_AT[1]].reshape((6, 6)), out[_AT[1]:_AT[2]].reshape((6, 6)),
-            out[_AT[2]:_AT[3]].reshape((6, 6)), out[_AT[3]:_AT[4]].reshape((6, 6, 3, 3)),
-            out[_AT[4]:_AT[5]].reshape((6, 6, 3)), out[_AT[5]:_AT[6]].reshape((6, 6, 6)),
-            out[_AT[6]:_AT[7]].reshape((6, 6, 6)), out[_AT[7]:_AT[8]].reshape((6, 5, 3)),
-            out[_AT[8]:_AT[9]].reshape((6, 5, 3)), out[_AT[9]:_AT[10]])
-
-
-@njit(**_INNER)
-def setpoint_kinematics(position, rotation, twist, accel, q, jac_inv, have_inverse,
-                        base_frames, base_points, platform_frames, platform_points, q_home,
-                        com_local, jacobian_scale, inverse_scale, twist_scale, lengths,
+def setpoint_kinematics(position, rotation, twist, accel, q, jac_inv, have_inverse, legs,
                         motion_wanted, motion, info):
     """
     Inverse kinematics and link motion of all legs for one platform state.
@@ -372,12 +348,17 @@ def setpoint_kinematics(position, rotation, twist, accel, q, jac_inv, have_inver
     IK of every leg from q (in place; with have_inverse, jac_inv holds the inverse leg
     Jacobians there), then, if motion_wanted, conditioning checks and the motion of every
     link into motion, the views of a flat motion buffer (``motion_views``, made once by the
-    caller: ten reshapes cost about as much as an IK step; jac_inv: the inverse Jacobians at
-    the solution).  lengths = (U_b, U_p, stroke min, stroke max).  Returns a status code
-    (info says which leg).
+    caller: ten reshapes a setpoint would cost as much as an IK step; jac_inv: the inverse
+    Jacobians at the solution); legs: the model's LegGeometry.  Returns a status code (info
+    says which leg).
     """
     (_, qd, qdd, rot, org, body_twist, body_twist_rate, com, com_acceleration,
      conditions) = motion
+    base_frames, base_points = legs.base_frames, legs.base_points
+    platform_frames, platform_points = legs.platform_frames, legs.platform_points
+    q_home, com_local, lengths = legs.q_home, legs.com_local, legs.lengths
+    jacobian_scale, inverse_scale = legs.jacobian_scale, legs.inverse_scale
+    twist_scale = legs.twist_scale
     u_b, u_p = lengths[0], lengths[1]
     target_r, target_o = np.empty((3, 3)), np.empty(3)
     jac, work = np.empty((N_LEGS, 6, 6)), np.empty((6, 6))
@@ -402,7 +383,7 @@ def setpoint_kinematics(position, rotation, twist, accel, q, jac_inv, have_inver
             return status
         if status != OK and not residual <= worst_residual:
             worst_status, worst_leg, worst_residual = status, j, residual
-    conditions[7] = iterations
+    conditions[IK_ITERATIONS] = iterations
     if worst_status != OK:
         info[0], info[1], info[2] = worst_leg, worst_residual, iterations
         return worst_status
@@ -450,11 +431,12 @@ def setpoint_kinematics(position, rotation, twist, accel, q, jac_inv, have_inver
             actuator[j, c] /= twist_scale[c]
     ones = np.ones((6, 6))
     if invert(actuator, actuator_inv, work):
-        conditions[6] = frobenius_condition(actuator, actuator_inv, ones, ones)
+        conditions[PLATFORM_CONDITION] = frobenius_condition(actuator, actuator_inv, ones,
+                                                             ones)
     else:
-        conditions[6] = math.inf
-    if not conditions[6] <= SINGULARITY_CONDITION:
-        info[1] = conditions[6]
+        conditions[PLATFORM_CONDITION] = math.inf
+    if not conditions[PLATFORM_CONDITION] <= SINGULARITY_CONDITION:
+        info[1] = conditions[PLATFORM_CONDITION]
         return PLATFORM_SINGULARITY
     for j in range(N_LEGS):
         leg_rates(jac[j], jac_inv[j], levers[j], twist, accel, com_local, rot[j], org[j],
@@ -463,22 +445,16 @@ def setpoint_kinematics(position, rotation, twist, accel, q, jac_inv, have_inver
     return OK
 
 
-_F1, _F2, _F3 = 'float64[::1]', 'float64[:, ::1]', 'float64[:, :, ::1]'
-#: The model's arrays (LegKinematics.constants) in the kernels' argument order.
-MODEL_SIGNATURE = f'{_F3}, {_F2}, {_F3}, {_F2}, {_F2}, {_F2}, {_F2}, {_F2}, {_F1}, {_F1}'
+_VECTOR, _TABLE, _STACK = np.empty(0), np.empty((0, 0)), np.empty((0, 0, 0))
 
 
-@entry(f'int64({_F1}, {_F2}, {_F1}, {_F1}, {_F2}, {_F3}, boolean, {MODEL_SIGNATURE}, boolean, '
-       f'{_F1}, {_F1})')
-def kinematics_kernel(position, rotation, twist, accel, q, jac_inv, have_inverse, base_frames,
-                      base_points, platform_frames, platform_points, q_home, com_local,
-                      jacobian_scale, inverse_scale, twist_scale, lengths, motion_wanted, out,
-                      info):
+@entry(signature(types.int64, _VECTOR, _TABLE, _VECTOR, _VECTOR, _TABLE, _STACK, False,
+                 prototype(LegGeometry), False, _VECTOR, _VECTOR))
+def kinematics_kernel(position, rotation, twist, accel, q, jac_inv, have_inverse, legs,
+                      motion_wanted, out, info):
     """setpoint_kinematics compiled for the calls from Python (LegKinematics)."""
     return setpoint_kinematics(position, rotation, twist, accel, q, jac_inv, have_inverse,
-                               base_frames, base_points, platform_frames, platform_points,
-                               q_home, com_local, jacobian_scale, inverse_scale, twist_scale,
-                               lengths, motion_wanted, motion_views(out), info)
+                               legs, motion_wanted, motion_views(out), info)
 
 
 def raise_kinematics_error(status, info, model: Model):
@@ -558,17 +534,17 @@ class LegMotion:
     @property
     def ik_iterations(self) -> int:
         """Newton steps of the leg that needed the most."""
-        return int(self.conditions[..., 7].max())
+        return int(self.conditions[..., IK_ITERATIONS].max())
 
     @property
     def leg_condition(self):
         """(6,) scaled condition number of each leg Jacobian."""
-        return self.conditions[..., :6]
+        return self.conditions[..., :PLATFORM_CONDITION]
 
     @property
     def platform_condition(self):
         """Scaled condition number of the actuator Jacobian."""
-        value = self.conditions[..., 6]
+        value = self.conditions[..., PLATFORM_CONDITION]
         return float(value) if value.ndim == 0 else value
 
     @property
@@ -615,7 +591,7 @@ class LegKinematics:
     The six legs of one model, called from Python.
 
     The six legs of one model; keeps the last IK solution as the warm start of the next
-    call.  ``constants`` are the model's arrays in the order the kernels take them.
+    call.  ``geometry``: the model's arrays that the kernels take (LegGeometry).
     """
 
     def __init__(self, model: Model):
@@ -629,9 +605,14 @@ class LegKinematics:
         inverse_scale = 1.0 / jacobian_scale.T                       # D_c⁻¹ J⁻¹ D_r⁻¹
         twist_scale = np.array([1.0] * 3 + [1 / length] * 3)
         lengths = np.array([model.base_offset, model.platform_offset, *model.stroke])
-        self.constants = tuple(np.ascontiguousarray(a, dtype=float) for a in (
-            model.base_frames, model.base_points, model.platform_frames, model.platform_points,
-            model.q_home, com_local, jacobian_scale, inverse_scale, twist_scale, lengths))
+        arrays = {'base_frames': model.base_frames, 'base_points': model.base_points,
+                  'platform_frames': model.platform_frames,
+                  'platform_points': model.platform_points, 'q_home': model.q_home,
+                  'com_local': com_local, 'jacobian_scale': jacobian_scale,
+                  'inverse_scale': inverse_scale, 'twist_scale': twist_scale,
+                  'lengths': lengths}
+        self.geometry = checked(LegGeometry(**{name: np.ascontiguousarray(value, dtype=float)
+                                               for name, value in arrays.items()}))
         self.warm = np.empty((N_LEGS, 6))              # the last solution
         self.warm_inverse = np.empty((N_LEGS, 6, 6))   # its inverse leg Jacobians
         self.info = np.zeros(INFO_SIZE)
@@ -649,7 +630,7 @@ class LegKinematics:
         accel = np.zeros(6) if accel is None else np.ascontiguousarray(accel, dtype=float)
         motion = LegMotion(np.zeros(MOTION_SIZE))
         status = kinematics_kernel(position, rotation, twist, accel, q, jac_inv, have_inverse,
-                                   *self.constants, motion_wanted, motion.values, self.info)
+                                   self.geometry, motion_wanted, motion.values, self.info)
         if status != OK:
             raise_kinematics_error(status, self.info, self.model)
         motion.q[:] = q

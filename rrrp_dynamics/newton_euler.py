@@ -2,15 +2,14 @@
 The compiled hot path: Newton–Euler system (paper Eqs. 14–24, spec §5) and its solvers.
 
 The unknowns are the joint forces f_ij and moments τ_ij (all in B) of the joints
-i ∈ {1, 2, 4, 5, 6} of every leg, in the order of paper Eq. 23:
-x = [F_1 F_2 F_4 F_5 F_6 τ_1 τ_2 τ_4 τ_5 τ_6] (150), then, in the ``exact`` formulation,
-the screw's axial moments τ_4jz, j = 1…6 (156).  The equations (rows) are, in the order of
-paper Eq. 21: the Newton equations of L1, L_s = {L2, L3}, L4, L5 of every leg (Eq. 18), of
-the platform (Eq. 20), the Euler equations about O_B of the same bodies, of the platform,
-and in ``exact`` the axial moment balance of L3 alone (spec §5).
+i ∈ {1, 2, 4, 5, 6} of every leg (paper Eq. 23), then, in the ``exact`` formulation, the
+screw's axial moments τ_4jz; the equations are the Newton and Euler equations of the leg
+bodies and of the platform (Eq. 21), in ``exact`` with L3's axial moment balance (spec §5).
+Their numbering, and that of the input vector, is ``system_layout``'s.  The kernels take
+the model and a stream as named tuples (``kernel_state``).
 
-A·x = b (Eq. 24) has a fixed sparsity pattern (CSC, built once by ``dynamics``); a setpoint
-refills its values.  The solvers:
+A·x = b (Eq. 24) has a fixed sparsity pattern (CSC, ``system_layout.sparsity_pattern``); a
+setpoint refills its values.  The solvers:
 
 - ``gmres``: left-preconditioned GMRES (Saad, Alg. 9.4) warm-started from the extrapolation
   of the last three solutions; the preconditioner M is the exact inverse of a recent A by
@@ -22,21 +21,33 @@ refills its values.  The solvers:
 Errors leave the kernels as status codes (below) with figures in ``info``; ``dynamics``
 raises the typed errors from them.
 
-Core (no ROS): imports ``kinematics``, ``model``, ``rotation``; numba.
+Core (no ROS): imports ``kernel_cache``, ``kernel_state``, ``kinematics``, ``model``,
+``rotation``, ``system_layout``; numba.
 """
 import math
 
-from numba import njit
+from numba import njit, types
 import numpy as np
 
-from .kinematics import (ACTUATED_JOINT, copy_into, entry, MODEL_SIGNATURE, MOTION_OFFSETS,
-                         MOTION_SIZE, motion_views, OK, setpoint_kinematics,
+from .kernel_cache import INNER_OPTIONS
+from .kernel_state import ModelArrays, prototype, signature, StreamState
+from .kinematics import (ACTUATED_JOINT, copy_into, entry, OK, setpoint_kinematics,
                          within_extrapolation_limit)
 from .model import N_LEGS
 from .rotation import QUATERNION_NORM_TOLERANCE, unit_quaternion_to_matrix
+from .system_layout import (ACCELERATION, ACCELERATION_STOP, ACTUATOR_BLOCK, axial_column,
+                            AXIAL_FROM_BODY, AXIAL_INTO_BODY, AXIAL_LINK, axial_row, axis_value,
+                            euler_row, FINITE_FIELDS, force_column, GRAVITY, GRAVITY_STOP,
+                            JOINT_BLOCKS, JOINT_FRAMES, LEG_BODIES, LEG_LINKS, link_body,
+                            moment_column, MOTION_Q, MOTION_Q_STOP, motion_views, newton_row,
+                            ONE_VALUE, ORIENTATION, ORIENTATION_STOP, origin_value, OUT_FORCES,
+                            OUT_X, PLATFORM_BLOCK, PLATFORM_EULER_ROWS, PLATFORM_NEWTON_ROWS,
+                            POSITION, POSITION_STOP, ROW_FORCES, ROW_ITERATIONS, ROW_Q, ROW_QD,
+                            ROW_QDD, ROW_RESIDUAL, STAT_ITERATIONS, STAT_RESIDUAL, STAT_ROWS,
+                            TWIST, TWIST_STOP, VALUE_SIZE, WRENCH, WRENCH_STOP)
 
 # Status codes beyond the kinematics' (1–6).
-NON_FINITE = 10                 # info[0]: input field (INPUT_FIELDS)
+NON_FINITE = 10                 # info[0]: input field (system_layout.FINITE_FIELDS)
 NON_FINITE_QUATERNION = 11
 BAD_QUATERNION = 12             # info[1]: its norm
 NON_FINITE_MATRIX = 13
@@ -49,16 +60,6 @@ FORCE_LIMIT = 24                # info[0]: leg, info[1]: force
 NEEDS_FACTORISATION = 100       # solver ``direct``: A and b are ready for scipy
 
 GMRES, DIRECT, BLOCK = 0, 1, 2
-#: Layout of a setpoint's inputs: position, orientation (quaternion in the first 4 or a
-#: row-major matrix), twist, acceleration, wrench on the platform, gravity.
-INPUT_FIELDS = (('position', 0, 3), ('orientation', 3, 12), ('twist', 12, 18),
-                ('acceleration', 18, 24), ('wrench', 24, 30), ('gravity', 30, 33))
-INPUT_SIZE = 33
-#: The vector fields (all but the orientation) checked for non-finite numbers, in order.
-FINITE_FIELDS = tuple((start, stop) for name, start, stop in INPUT_FIELDS
-                      if name != 'orientation')
-#: Frame index (0-based) of the joints that carry unknowns: joints 1, 2, 4, 5, 6.
-JOINT_FRAMES = (0, 1, 3, 4, 5)
 #: Unknowns of a leg left by the block elimination: f_6 and (τ_6x, τ_6y) (block_factor).
 LEG_UNKNOWNS = 5
 #: The preconditioner is refactorised at the current A once GMRES has needed this many
@@ -71,8 +72,7 @@ GMRES_MAX_ITERATIONS = 60
 HISTORY, PRECONDITIONED, FEWEST, EXCESS, FACTORISATIONS, HAVE_INVERSE, Q_HISTORY = range(7)
 COUNTERS = 8
 
-_INNER = {'error_model': 'numpy', 'fastmath': False, 'no_cpython_wrapper': True,
-          'no_cfunc_wrapper': True}                         # as kinematics' (no cache)
+_INNER = INNER_OPTIONS
 
 
 # ----- assembly ------------------------------------------------------------------------
@@ -86,7 +86,8 @@ def rotation_from_inputs(inputs, orientation_kind, rotation, info):
                 info[0] = field
                 return NON_FINITE
     if orientation_kind == 0:
-        x, y, z, w = inputs[3], inputs[4], inputs[5], inputs[6]
+        x, y, z, w = (inputs[ORIENTATION], inputs[ORIENTATION + 1], inputs[ORIENTATION + 2],
+                      inputs[ORIENTATION + 3])
         if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z) and math.isfinite(w)):
             return NON_FINITE_QUATERNION
         norm = math.sqrt(x * x + y * y + z * z + w * w)
@@ -95,12 +96,12 @@ def rotation_from_inputs(inputs, orientation_kind, rotation, info):
             return BAD_QUATERNION
         unit_quaternion_to_matrix(x / norm, y / norm, z / norm, w / norm, rotation)
         return OK
-    for k in range(3, 12):
+    for k in range(ORIENTATION, ORIENTATION_STOP):
         if not math.isfinite(inputs[k]):
             return NON_FINITE_MATRIX
     for a in range(3):
         for b in range(3):
-            rotation[a, b] = inputs[3 + 3 * a + b]
+            rotation[a, b] = inputs[ORIENTATION + 3 * a + b]
     for a in range(3):                                    # RᵀR = I and det R > 0
         for b in range(3):
             gram = (rotation[0, a] * rotation[0, b] + rotation[1, a] * rotation[1, b]
@@ -146,12 +147,12 @@ def right_hand_side(position, rotation, twist, accel, wrench, gravity, mass, ine
     inertial, euler, moment = np.empty(3), np.empty(3), np.empty(3)
     lever = np.empty(3)
     for j in range(N_LEGS):
-        for body in range(4):
+        for body in range(LEG_BODIES):
             for c in range(3):
-                b[18 * body + 3 * j + c] = 0.0
-                b[75 + 18 * body + 3 * j + c] = 0.0
-        for link in range(5):
-            body = link if link < 2 else link - 1                # L2 and L3 form L_s
+                b[newton_row(body, j, c)] = 0.0
+                b[euler_row(body, j, c)] = 0.0
+        for link in range(LEG_LINKS):
+            body = link_body(link)                               # L2 and L3 form L_s
             # Newton term G = m (p̈_C − g) (Eq. 18), Euler term N = I ω̇ + ω × I ω (Eq. 14).
             for c in range(3):
                 inertial[c] = mass[link] * (com_acceleration[j, link, c] - gravity[c])
@@ -161,14 +162,14 @@ def right_hand_side(position, rotation, twist, accel, wrench, gravity, mass, ine
                 moment[c] = euler[c]
             cross_add(com[j, link], inertial, 1.0, moment)
             for c in range(3):
-                b[18 * body + 3 * j + c] += inertial[c]
-                b[75 + 18 * body + 3 * j + c] += moment[c]
-            if exact and link == 2:          # L3 alone about O_3, along Z_3 (spec §5)
+                b[newton_row(body, j, c)] += inertial[c]
+                b[euler_row(body, j, c)] += moment[c]
+            if exact and link == AXIAL_LINK:     # L3 alone about O_3, along Z_3 (spec §5)
                 for c in range(3):
-                    lever[c] = com[j, 2, c] - org[j, 2, c]
+                    lever[c] = com[j, link, c] - org[j, link, c]
                 cross_add(lever, inertial, 1.0, euler)
-                b[150 + j] = (rot[j, 2, 0, 2] * euler[0] + rot[j, 2, 1, 2] * euler[1]
-                              + rot[j, 2, 2, 2] * euler[2])
+                b[axial_row(j)] = (rot[j, link, 0, 2] * euler[0] + rot[j, link, 1, 2] * euler[1]
+                                   + rot[j, link, 2, 2] * euler[2])
     # Platform (Eqs. 8, 20): p̈_CMP = p̈ + ω̇ × c + ω × (ω × c), c = R·c_MP.
     w, alpha = twist[3:], accel[3:]
     c_mp, w_c, mp_inertial, mp_euler = np.empty(3), np.zeros(3), np.empty(3), np.empty(3)
@@ -182,7 +183,7 @@ def right_hand_side(position, rotation, twist, accel, wrench, gravity, mass, ine
     cross_add(w, w_c, 1.0, mp_inertial)
     for a in range(3):
         mp_inertial[a] *= platform[0]
-        b[72 + a] = mp_inertial[a] - wrench[a]
+        b[PLATFORM_NEWTON_ROWS + a] = mp_inertial[a] - wrench[a]
     euler_term(rotation, platform[4:7], w, alpha, mp_euler)
     for a in range(3):
         lever[a] = position[a] + c_mp[a]
@@ -190,7 +191,7 @@ def right_hand_side(position, rotation, twist, accel, wrench, gravity, mass, ine
     cross_add(lever, mp_inertial, 1.0, mp_euler)
     cross_add(position, wrench[:3], -1.0, mp_euler)
     for a in range(3):
-        b[147 + a] = mp_euler[a]
+        b[PLATFORM_EULER_ROWS + a] = mp_euler[a]
 
 
 @njit(**_INNER)
@@ -199,17 +200,18 @@ def assemble(rot, org, src, sign, data):
     Fill the values of A (Eq. 22) in the CSC order of the pattern.
 
     The values of A (Eq. 22) in the CSC order of the pattern: data[e] = sign[e]·value
-    [src[e]] with the value vector [1, r_ij (6·5·3), R_ij (6·5·9)] of the joints.
+    [src[e]] with the value vector [1, r_ij (6·5·3), R_ij (6·5·9)] of the joints
+    (system_layout).
     """
-    values = np.empty(1 + 90 + 270)
-    values[0] = 1.0
+    values = np.empty(VALUE_SIZE)
+    values[ONE_VALUE] = 1.0
     for j in range(N_LEGS):
-        for k in range(5):
+        for k in range(JOINT_BLOCKS):
             frame = JOINT_FRAMES[k]
             for c in range(3):
-                values[1 + (j * 5 + k) * 3 + c] = org[j, frame, c]
+                values[origin_value(j, k, c)] = org[j, frame, c]
                 for axis in range(3):
-                    values[91 + ((j * 5 + k) * 3 + c) * 3 + axis] = rot[j, frame, c, axis]
+                    values[axis_value(j, k, c, axis)] = rot[j, frame, c, axis]
     for e in range(len(data)):
         data[e] = sign[e] * values[src[e]]
 
@@ -284,8 +286,8 @@ def lu_solve(lu, pivots, v):
 @njit(**_INNER)
 def joint_geometry(rot, org, joint_origins, joint_axes):
     """r_k and R_k of the five joints that carry unknowns, for the block elimination."""
-    for j in range(N_LEGS):             # (element by element: 30 slice copies cost ~1 µs)
-        for k in range(5):
+    for j in range(N_LEGS):             # element by element: slice copies cost more
+        for k in range(JOINT_BLOCKS):
             frame = JOINT_FRAMES[k]
             for c in range(3):
                 joint_origins[j, k, c] = org[j, frame, c]
@@ -331,8 +333,8 @@ def block_factor(joint_origins, joint_axes, leg_lu, leg_pivots, leg_n, platform_
     columns and Z_k is normal to both, so body b gives t_b = T_bᵀ v_b and Z_b·v_b = 0 with
     v_b = h_b − d_b × f_6 + T_(b+1) t_(b+1).  Eliminated from the platform joint inwards,
     every t_b is affine in z = (f_6, t_(k=4)); the four rows Z_b·v_b = 0 and the screw's
-    Z·f_6 = s − Z·g (Z, g of joint 4) are a 5×5 system R z = ρ (leg_lu: its LU costs
-    ~0.1 µs, the 13×13 one of the whole leg system ~0.75 µs), solved by u + s·n,
+    Z·f_6 = s − Z·g (Z, g of joint 4) are a 5×5 system R z = ρ (leg_lu: far less to
+    factorise than the 13×13 system of the whole leg), solved by u + s·n,
     n = R⁻¹ e_5 (leg_n).  The platform's six rows are then a 6×6 system S for the six
     actuator forces s.
     """
@@ -345,7 +347,7 @@ def block_factor(joint_origins, joint_axes, leg_lu, leg_pivots, leg_n, platform_
         for axis in range(2):                  # t_6 = (z_3, z_4)
             for col in range(LEG_UNKNOWNS):
                 moment_gain[axis, col] = 1.0 if col == 3 + axis else 0.0
-        for body in range(3, -1, -1):
+        for body in range(LEG_BODIES - 1, -1, -1):
             axes_in, axes_out = joint_axes[j, body], joint_axes[j, body + 1]
             for c in range(3):                 # T_(b+1) ∂t_(b+1)/∂z
                 for col in range(LEG_UNKNOWNS):
@@ -368,14 +370,15 @@ def block_factor(joint_origins, joint_axes, leg_lu, leg_pivots, leg_n, platform_
                     else:
                         moment_gain[axis, col] = value
         for col in range(LEG_UNKNOWNS):        # Z_4·f_6 (= s − Z_4·g_4)
-            reduced[4, col] = joint_axes[j, 2, col, 2] if col < 3 else 0.0
+            reduced[4, col] = joint_axes[j, ACTUATOR_BLOCK, col, 2] if col < 3 else 0.0
         if not lu_factor(reduced, leg_pivots[j]):
             return LEG_BLOCK_SINGULAR
         leg_n[j, :] = 0.0
         leg_n[j, 4] = 1.0
         lu_solve(reduced, leg_pivots[j], leg_n[j])
         column[:] = 0.0
-        platform_rows(joint_origins[j, 4], joint_axes[j, 4], leg_n[j], column)
+        platform_rows(joint_origins[j, PLATFORM_BLOCK], joint_axes[j, PLATFORM_BLOCK],
+                      leg_n[j], column)
         for c in range(6):
             platform_lu[c, j] = column[c]
     if not lu_factor(platform_lu, platform_pivots):
@@ -388,50 +391,53 @@ def block_apply(joint_origins, joint_axes, leg_lu, leg_pivots, leg_n, platform_l
                 platform_pivots, exact, rhs, x):
     """Set x = A⁻¹·rhs for the A that block_factor factorised (see there)."""
     z = np.empty((N_LEGS, LEG_UNKNOWNS))
-    g = np.zeros((N_LEGS, 5, 3))
-    h = np.empty((N_LEGS, 4, 3))
+    g = np.zeros((N_LEGS, JOINT_BLOCKS, 3))
+    h = np.empty((N_LEGS, LEG_BODIES, 3))
     target = np.zeros(6)
     axial = np.zeros(N_LEGS)
     v = np.empty(3)
     for j in range(N_LEGS):
-        for body in range(3, -1, -1):          # g_k = Σ_{bodies ≥ k} Newton terms
+        for body in range(LEG_BODIES - 1, -1, -1):   # g_k = Σ_{bodies ≥ k} Newton terms
             for c in range(3):
-                g[j, body, c] = g[j, body + 1, c] + rhs[18 * body + 3 * j + c]
-        for body in range(4):                  # h_b = N_b − r_b × g_b + r_(b+1) × g_(b+1)
+                g[j, body, c] = g[j, body + 1, c] + rhs[newton_row(body, j, c)]
+        for body in range(LEG_BODIES):         # h_b = N_b − r_b × g_b + r_(b+1) × g_(b+1)
             for c in range(3):
-                h[j, body, c] = rhs[75 + 18 * body + 3 * j + c]
+                h[j, body, c] = rhs[euler_row(body, j, c)]
             cross_add(joint_origins[j, body], g[j, body], -1.0, h[j, body])
             cross_add(joint_origins[j, body + 1], g[j, body + 1], 1.0, h[j, body])
-        z4 = joint_axes[j, 2, :, 2]
+        z4 = joint_axes[j, ACTUATOR_BLOCK, :, 2]
         if exact:                              # τ_4jz: −Z_4 τ_4jz in L_s, +Z_4 τ_4jz in L4
-            axial[j] = -rhs[150 + j]
+            axial[j] = -rhs[axial_row(j)]
             for c in range(3):
-                h[j, 1, c] += axial[j] * z4[c]
-                h[j, 2, c] -= axial[j] * z4[c]
+                h[j, AXIAL_FROM_BODY, c] += axial[j] * z4[c]
+                h[j, AXIAL_INTO_BODY, c] -= axial[j] * z4[c]
         t0 = t1 = 0.0                          # ρ: v_b and t_b at z = 0, inwards
-        for body in range(3, -1, -1):
+        for body in range(LEG_BODIES - 1, -1, -1):
             axes_in, axes_out = joint_axes[j, body], joint_axes[j, body + 1]
             for c in range(3):
                 v[c] = h[j, body, c] + axes_out[c, 0] * t0 + axes_out[c, 1] * t1
             z[j, body] = -project(axes_in, v, 2)
             t0, t1 = project(axes_in, v, 0), project(axes_in, v, 1)
-        z[j, 4] = -(z4[0] * g[j, 2, 0] + z4[1] * g[j, 2, 1] + z4[2] * g[j, 2, 2])
+        z[j, 4] = -(z4[0] * g[j, ACTUATOR_BLOCK, 0] + z4[1] * g[j, ACTUATOR_BLOCK, 1]
+                    + z4[2] * g[j, ACTUATOR_BLOCK, 2])
         lu_solve(leg_lu[j], leg_pivots[j], z[j])
-        platform_rows(joint_origins[j, 4], joint_axes[j, 4], z[j], target)
+        platform_rows(joint_origins[j, PLATFORM_BLOCK], joint_axes[j, PLATFORM_BLOCK], z[j],
+                      target)
     for c in range(3):                         # S s = b_platform − Σ platform(u_j)
-        target[c] = rhs[72 + c] - target[c]
-        target[3 + c] = rhs[147 + c] - target[3 + c]
+        target[c] = rhs[PLATFORM_NEWTON_ROWS + c] - target[c]
+        target[3 + c] = rhs[PLATFORM_EULER_ROWS + c] - target[3 + c]
     lu_solve(platform_lu, platform_pivots, target)
     for j in range(N_LEGS):
         s = target[j]
         for i in range(LEG_UNKNOWNS):          # z = u + s n
             z[j, i] += s * leg_n[j, i]
-        for k in range(5):                     # f_k = f_6 + g_k
+        for k in range(JOINT_BLOCKS):          # f_k = f_6 + g_k
             for c in range(3):
-                x[18 * k + 3 * j + c] = z[j, c] + g[j, k, c]
+                x[force_column(k, j, c)] = z[j, c] + g[j, k, c]
         t0, t1 = z[j, 3], z[j, 4]              # t_6, then t_b = T_bᵀ v_b inwards
-        x[90 + 48 + 2 * j], x[91 + 48 + 2 * j] = t0, t1
-        for body in range(3, -1, -1):
+        x[moment_column(PLATFORM_BLOCK, j, 0)] = t0
+        x[moment_column(PLATFORM_BLOCK, j, 1)] = t1
+        for body in range(LEG_BODIES - 1, -1, -1):
             axes_in, axes_out = joint_axes[j, body], joint_axes[j, body + 1]
             r_in, r_out = joint_origins[j, body], joint_origins[j, body + 1]
             for c in range(3):
@@ -442,17 +448,13 @@ def block_apply(joint_origins, joint_axes, leg_lu, leg_pivots, leg_n, platform_l
             v[1] -= d2 * f0 - d0 * f2
             v[2] -= d0 * f1 - d1 * f0
             t0, t1 = project(axes_in, v, 0), project(axes_in, v, 1)
-            x[90 + 12 * body + 2 * j], x[91 + 12 * body + 2 * j] = t0, t1
+            x[moment_column(body, j, 0)] = t0
+            x[moment_column(body, j, 1)] = t1
         if exact:
-            x[150 + j] = axial[j]
+            x[axial_column(j)] = axial[j]
 
 
 # ----- GMRES -----------------------------------------------------------------------------
-_I1, _I2 = 'int64[::1]', 'int64[:, ::1]'
-_F1, _F2, _F3, _F4 = 'float64[::1]', 'float64[:, ::1]', 'float64[:, :, ::1]', \
-    'float64[:, :, :, ::1]'
-#: The preconditioner's arrays: joint origins and axes, leg LUs, pivots, n, platform LU, pivots.
-_PRECONDITIONER = f'{_F3}, {_F4}, {_F3}, {_I2}, {_F2}, {_F2}, {_I1}'
 
 
 @njit(**_INNER)
@@ -591,7 +593,7 @@ def finish(x, b_norm, residual, iterations, rot, rtol, max_force, counters, hist
     Check the true residual, keep x as a warm start, the actuator forces f_4jz =
     f_4j·Z_4j (paper Eq. 27) and their plausibility bound; returns a status.
     """
-    stats[0], stats[1] = iterations, residual
+    stats[STAT_ITERATIONS], stats[STAT_RESIDUAL] = iterations, residual
     if not residual <= rtol:
         counters[HISTORY] = 0
         counters[PRECONDITIONED] = 0
@@ -600,9 +602,9 @@ def finish(x, b_norm, residual, iterations, rot, rtol, max_force, counters, hist
     if b_norm:
         counters[HISTORY] = remember(history, counters[HISTORY], x)
     for j in range(N_LEGS):
-        forces[j] = (x[36 + 3 * j] * rot[j, ACTUATED_JOINT, 0, 2]
-                     + x[37 + 3 * j] * rot[j, ACTUATED_JOINT, 1, 2]
-                     + x[38 + 3 * j] * rot[j, ACTUATED_JOINT, 2, 2])
+        forces[j] = (x[force_column(ACTUATOR_BLOCK, j, 0)] * rot[j, ACTUATED_JOINT, 0, 2]
+                     + x[force_column(ACTUATOR_BLOCK, j, 1)] * rot[j, ACTUATED_JOINT, 1, 2]
+                     + x[force_column(ACTUATOR_BLOCK, j, 2)] * rot[j, ACTUATED_JOINT, 2, 2])
     for j in range(N_LEGS):
         if not abs(forces[j]) <= max_force:
             info[0], info[1] = j, forces[j]
@@ -673,45 +675,46 @@ def refresh_preconditioner(rot, org, counters, joint_origins, joint_axes, leg_lu
 
 
 @njit(**_INNER)
-def setpoint(inputs, orientation_kind, base_frames, base_points, platform_frames,
-             platform_points, q_home, com_local, jacobian_scale, inverse_scale, twist_scale,
-             lengths, mass, inertia, platform, src, sign, indices, indptr, settings, solver,
-             exact, q_warm, inverse_warm, q_history, counters, history, joint_origins,
-             joint_axes, leg_lu, leg_pivots, leg_n, platform_lu, platform_pivots, data, rhs,
-             out, motion, stats, info):
+def setpoint(inputs, orientation_kind, model, stream, out, motion, stats, info):
     """
     Run the whole pipeline of one setpoint.
 
     The whole pipeline of one setpoint: inputs → IK → link motion → A, b → solve →
-    actuator forces, into out = [motion (MOTION_LAYOUT), forces (6), x]; motion: the views
-    ``motion_views(out)``, made once by the caller.  Returns a status code (OK, or the error
-    with figures in info).
+    actuator forces, into out = [motion (MOTION_LAYOUT), forces (6), x] (system_layout);
+    model: ModelArrays, stream: StreamState (its arrays carry the warm starts); motion: the
+    views ``motion_views(out)``, made once by the caller.  Returns a status code (OK, or the
+    error with figures in info).
 
     The IK starts from the extrapolation of the last IK solutions (q_history, flat; as
     GMRES's x0) when that stays within IK_EXTRAPOLATION_LIMIT of the last one: along a
-    1 kHz stream it leaves a pose residual of ~1e-7 instead of ~5e-4 and saves one Newton
-    step a leg; after a jump the IK starts from the last solution (q_warm).  A setpoint the
-    kinematics refuses empties that history.
+    stream it leaves a far smaller pose residual and saves one Newton step a leg; after a
+    jump the IK starts from the last solution (q_warm).  A setpoint the kinematics refuses
+    empties that history.
     """
+    src, sign, indices, indptr = model.src, model.sign, model.indices, model.indptr
+    exact, solver, settings = model.exact, model.solver, model.settings
+    q_warm, inverse_warm, q_history = stream.q_warm, stream.inverse_warm, stream.q_history
+    counters, history, data, rhs = stream.counters, stream.history, stream.data, stream.rhs
+    joint_origins, joint_axes = stream.joint_origins, stream.joint_axes
+    leg_lu, leg_pivots, leg_n = stream.leg_lu, stream.leg_pivots, stream.leg_n
+    platform_lu, platform_pivots = stream.platform_lu, stream.platform_pivots
     rotation = np.empty((3, 3))
     status = rotation_from_inputs(inputs, orientation_kind, rotation, info)
     if status != OK:
         return status
-    position, twist, accel = inputs[0:3], inputs[12:18], inputs[18:24]
-    wrench, gravity = inputs[24:30], inputs[30:33]
+    position, twist = inputs[POSITION:POSITION_STOP], inputs[TWIST:TWIST_STOP]
+    accel = inputs[ACCELERATION:ACCELERATION_STOP]
+    wrench, gravity = inputs[WRENCH:WRENCH_STOP], inputs[GRAVITY:GRAVITY_STOP]
     (q, _, _, rot, org, body_twist, body_twist_rate, com, com_acceleration,
      _) = motion
-    forces, x = out[MOTION_SIZE:MOTION_SIZE + 6], out[MOTION_SIZE + 6:]
-    q_flat = out[MOTION_OFFSETS[0]:MOTION_OFFSETS[1]]           # q of the motion, flat
+    forces, x = out[OUT_FORCES:OUT_X], out[OUT_X:]
+    q_flat = out[MOTION_Q:MOTION_Q_STOP]                        # q of the motion, flat
     warm_start(q_history, counters[Q_HISTORY], q_flat)
     if not within_extrapolation_limit(q, q_warm):
         copy_into(q, q_warm)
     jac_inv = inverse_warm.copy()
     status = setpoint_kinematics(position, rotation, twist, accel, q, jac_inv,
-                                 counters[HAVE_INVERSE] != 0, base_frames, base_points,
-                                 platform_frames, platform_points, q_home, com_local,
-                                 jacobian_scale, inverse_scale, twist_scale, lengths, True,
-                                 motion, info)
+                                 counters[HAVE_INVERSE] != 0, model.legs, True, motion, info)
     if status != OK:
         counters[Q_HISTORY] = 0
         return status
@@ -720,8 +723,9 @@ def setpoint(inputs, orientation_kind, base_frames, base_points, platform_frames
     copy_into(inverse_warm, jac_inv)
     counters[HAVE_INVERSE] = 1
     assemble(rot, org, src, sign, data)
-    right_hand_side(position, rotation, twist, accel, wrench, gravity, mass, inertia, platform,
-                    rot, org, body_twist, body_twist_rate, com, com_acceleration, exact, rhs)
+    right_hand_side(position, rotation, twist, accel, wrench, gravity, model.mass,
+                    model.inertia, model.platform, rot, org, body_twist, body_twist_rate, com,
+                    com_acceleration, exact, rhs)
     b_norm = math.sqrt(np.dot(rhs, rhs))
     rtol, max_force = settings[0], settings[1]
     if b_norm == 0.0:
@@ -753,33 +757,17 @@ def setpoint(inputs, orientation_kind, base_frames, base_points, platform_frames
                   forces, stats, info)
 
 
-_MODEL = (f'{MODEL_SIGNATURE}, {_F1}, {_F2}, {_F1}, {_I1}, {_F1}, {_I1}, {_I1}, {_F1}, '
-          'int64, boolean')
-_STREAM = f'{_F2}, {_F3}, {_F2}, {_I1}, {_F2}, {_PRECONDITIONER}, {_F1}, {_F1}'
-
-
-#: One row of a batch's results (``solve_rows``' rows): the actuator forces, q, q̇, q̈ of
-#: every joint, the solver's iterations and the residual.
-ROW_LAYOUT = (('forces', (6,)), ('q', (N_LEGS, 6)), ('qd', (N_LEGS, 6)), ('qdd', (N_LEGS, 6)),
-              ('iterations', ()), ('residual', ()))
-ROW_OFFSETS = tuple(int(sum(np.prod(shape) for _, shape in ROW_LAYOUT[:k]))
-                    for k in range(len(ROW_LAYOUT) + 1))
-ROW_SIZE = ROW_OFFSETS[-1]
-#: stats of ``solve_rows``: the last row's iterations and residual, the rows done.
-STATS_SIZE = 3
+#: The argument types of the entry kernels: a table of rows, a vector, the state tuples.
+_TABLE, _VECTOR = np.empty((0, 0)), np.empty(0)
+_MODEL, _STREAM = prototype(ModelArrays), prototype(StreamState)
 
 
 # The one compiled entry that runs ``setpoint``: solve() calls it on one row, solve_batch on
 # contiguous parts of a table from threads of its own (nogil).  A second entry linking
 # ``setpoint`` would compile and optimise all of it a second time.
-@entry(f'int64({_F2}, int64, {_MODEL}, {_STREAM}, int64, int64, {_F1}, {_F1}, {_F1}, {_F2})',
-       nogil=True)
-def solve_rows(inputs, orientation_kind, base_frames, base_points, platform_frames,
-               platform_points, q_home, com_local, jacobian_scale, inverse_scale, twist_scale,
-               lengths, mass, inertia, platform, src, sign, indices, indptr, settings, solver,
-               exact, q_warm, inverse_warm, q_history, counters, history, joint_origins,
-               joint_axes, leg_lu, leg_pivots, leg_n, platform_lu, platform_pivots, data, rhs,
-               start, stop, out, stats, info, rows):
+@entry(signature(types.int64, _TABLE, 0, _MODEL, _STREAM, 0, 0, _VECTOR, _VECTOR, _VECTOR,
+                 _TABLE), nogil=True)
+def solve_rows(inputs, orientation_kind, model, stream, start, stop, out, stats, info, rows):
     """
     Run the pipeline over the rows start:stop of a table, as one stream.
 
@@ -791,36 +779,33 @@ def solve_rows(inputs, orientation_kind, base_frames, base_points, platform_fram
     """
     motion = motion_views(out)
     q, qd, qdd = motion[0], motion[1], motion[2]
-    forces = out[MOTION_SIZE:MOTION_SIZE + 6]
+    forces = out[OUT_FORCES:OUT_X]
     keep = rows.shape[0] > 0
-    stats[2] = 0
+    stats[STAT_ROWS] = 0
     for row in range(start, stop):
-        status = setpoint(inputs[row], orientation_kind, base_frames, base_points,
-                          platform_frames, platform_points, q_home, com_local, jacobian_scale,
-                          inverse_scale, twist_scale, lengths, mass, inertia, platform, src,
-                          sign, indices, indptr, settings, solver, exact, q_warm, inverse_warm,
-                          q_history, counters, history, joint_origins, joint_axes, leg_lu,
-                          leg_pivots, leg_n, platform_lu, platform_pivots, data, rhs, out,
-                          motion, stats, info)
+        status = setpoint(inputs[row], orientation_kind, model, stream, out, motion, stats,
+                          info)
         if status != OK:
             return status
         if keep:
             results = rows[row]
-            copy_into(results[ROW_OFFSETS[0]:ROW_OFFSETS[1]], forces)
-            copy_into(results[ROW_OFFSETS[1]:ROW_OFFSETS[2]], q)
-            copy_into(results[ROW_OFFSETS[2]:ROW_OFFSETS[3]], qd)
-            copy_into(results[ROW_OFFSETS[3]:ROW_OFFSETS[4]], qdd)
-            results[ROW_OFFSETS[4]], results[ROW_OFFSETS[5]] = stats[0], stats[1]
-        stats[2] += 1
+            copy_into(results[ROW_FORCES:ROW_Q], forces)
+            copy_into(results[ROW_Q:ROW_QD], q)
+            copy_into(results[ROW_QD:ROW_QDD], qd)
+            copy_into(results[ROW_QDD:ROW_ITERATIONS], qdd)
+            results[ROW_ITERATIONS] = stats[STAT_ITERATIONS]
+            results[ROW_RESIDUAL] = stats[STAT_RESIDUAL]
+        stats[STAT_ROWS] += 1
     return OK
 
 
-@entry(f'int64({_F1}, {_F1}, {_I1}, {_I1}, {_F1}, {_F1}, {_I1}, {_F2}, {_F1}, {_F1})')
-def complete_setpoint(out, rhs, indptr, indices, data, settings, counters, history, stats,
-                      info):
+@entry(signature(types.int64, _MODEL, _STREAM, _VECTOR, _VECTOR, _VECTOR))
+def complete_setpoint(model, stream, out, stats, info):
     """``finish`` for the ``direct`` solver, after scipy's sparse LU put x into out."""
     rot = motion_views(out)[3]
-    forces, x = out[MOTION_SIZE:MOTION_SIZE + 6], out[MOTION_SIZE + 6:]
+    forces, x = out[OUT_FORCES:OUT_X], out[OUT_X:]
+    rhs, settings = stream.rhs, model.settings
     b_norm = math.sqrt(np.dot(rhs, rhs))
-    return finish(x, b_norm, relative_residual(indptr, indices, data, x, rhs, b_norm), 1, rot,
-                  settings[0], settings[1], counters, history, forces, stats, info)
+    residual = relative_residual(model.indptr, model.indices, stream.data, x, rhs, b_norm)
+    return finish(x, b_norm, residual, 1, rot, settings[0], settings[1], stream.counters,
+                  stream.history, forces, stats, info)

@@ -4,15 +4,16 @@ Rotation helpers: skew, cross products, quaternions (x, y, z, w) and RPY.
 RPY follows spec §1: R = Rz(yaw)·Ry(pitch)·Rx(roll), about the fixed axes of B (as ROS).
 All functions broadcast over leading axes.
 
-Core (no ROS): imports ``errors`` and ``kernel_cache`` (and numpy, numba: the quaternion
-formula is one compiled function, used by the kernels of the core and by
-``quaternion_to_matrix``).
+Core (no ROS): imports ``errors``, ``kernel_cache`` and ``kernel_state`` (and numpy,
+numba: the quaternion formula is one compiled function, used by the kernels of the core and
+by ``quaternion_to_matrix``).
 """
-from numba import njit
+from numba import njit, types
 import numpy as np
 
 from .errors import InputError
-from .kernel_cache import entry
+from .kernel_cache import entry, INNER_OPTIONS
+from .kernel_state import signature
 
 #: Quaternions whose norm differs from 1 by more than this are refused (not normalised).
 QUATERNION_NORM_TOLERANCE = 1e-6
@@ -94,7 +95,7 @@ def quaternion_to_matrix(quaternion, tolerance=QUATERNION_NORM_TOLERANCE):
     return rows
 
 
-@njit(error_model='numpy', no_cpython_wrapper=True, no_cfunc_wrapper=True)  # kernels only
+@njit(**INNER_OPTIONS)                   # for the kernels only
 def unit_quaternion_to_matrix(x, y, z, w, rotation):
     """Fill the 3×3 ``rotation`` with the matrix of the unit quaternion (x, y, z, w)."""
     rotation[0, 0] = 1 - 2 * (y * y + z * z)
@@ -108,7 +109,7 @@ def unit_quaternion_to_matrix(x, y, z, w, rotation):
     rotation[2, 2] = 1 - 2 * (x * x + y * y)
 
 
-@entry('void(float64[:, ::1], float64[:, :, ::1])', error_model='numpy')
+@entry(signature(types.void, np.empty((0, 0)), np.empty((0, 0, 0))), error_model='numpy')
 def unit_quaternions_to_matrices(quaternions, rotations):
     """Fill rotations[k] with the matrix of the unit quaternion quaternions[k] (x, y, z, w)."""
     for k in range(quaternions.shape[0]):
