@@ -10,10 +10,12 @@ says that it compiles before it goes quiet and then gets ready.
 """
 from __future__ import annotations
 
+import ast
 import contextlib
 import json
 import os
 from pathlib import Path
+import re
 import shutil
 import subprocess
 import sys
@@ -109,6 +111,41 @@ def test_the_key_changes_with_every_kernel_source_and_nothing_else(tmp_path):
             text.write('\n# an edit\n')
         keys.add(_key_of(tmp_path))
     assert len(keys) == len(kernel_cache.KERNEL_MODULES) + 1
+
+
+def _package_imports(module: str) -> set:
+    """Return the package modules that a module of the package imports."""
+    tree = ast.parse((PACKAGE / f'{module}.py').read_text(encoding='utf-8'))
+    found = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and node.level == 1:
+            found.update([node.module.split('.')[0]] if node.module
+                         else [alias.name for alias in node.names])
+    return found
+
+
+def test_the_kernel_modules_are_every_module_the_kernels_import():
+    """
+    Every module compiled into a kernel is in KERNEL_MODULES, hence in the cache key.
+
+    The package modules the kernel modules import, and what those import, are kernel
+    modules or compile nothing (their edits cannot change a kernel: no numba in them); a
+    module that compiles anything is a kernel module.
+    """
+    kernels = set(kernel_cache.KERNEL_MODULES)
+    python_only, todo = set(), list(kernels)
+    while todo:
+        for other in _package_imports(todo.pop()) - kernels - python_only:
+            python_only.add(other)
+            todo.append(other)
+    assert python_only == {'errors', 'drive'}
+    for path in PACKAGE.glob('*.py'):
+        text = path.read_text(encoding='utf-8')
+        compiles = re.search(r'\bnjit\b|@(kernel_cache\.)?entry\b', text)
+        assert bool(compiles) <= (path.stem in kernels), f'{path.stem} compiles kernels'
+        if path.stem in python_only:
+            assert not re.search(r'^(import|from) numba', text, re.M), path.stem
+    assert {'system_layout', 'kernel_state', 'kinematics', 'newton_euler'} <= kernels
 
 
 def _prebuilt():
