@@ -39,52 +39,57 @@ import numpy as np
 from rrrp_dynamics import kinematics as kin
 from rrrp_dynamics import newton_euler as ne
 from rrrp_dynamics.dynamics import InverseDynamics
+try:
+    from rrrp_dynamics import system_layout as layout
+    from rrrp_dynamics.kernel_state import StreamState
+except ImportError:          # a checkout before the layout module: --batch-only runs alone
+    layout = StreamState = None
 
 N_LEGS = 6
+#: The columns of bench/batch.py's table after its time: position, quaternion, twist,
+#: acceleration, wrench.
+TABLE_COLUMNS = ((1, 4), (4, 8), (8, 14), (14, 20), (20, 26))
 
 
-def trajectory(points, seed=2026):
-    """Return the inputs (points, INPUT_SIZE) of bench/batch.py's table: its first motion."""
-    table = make_table(points, seed)        # t, position, quaternion, twist, accel, wrench
-    inputs = np.zeros((points, ne.INPUT_SIZE))
-    inputs[:, 0:7] = table[:, 1:8]
-    inputs[:, 12:30] = table[:, 8:26]
-    inputs[:, 30:33] = (0.0, 0.0, -9.81)
+def table_columns(table):
+    """Return the (position, quaternion, twist, accel, wrench) columns of a table."""
+    return tuple(table[:, start:stop] for start, stop in TABLE_COLUMNS)
+
+
+def trajectory(table):
+    """Return the inputs (points, INPUT_SIZE) of a table of bench/batch.py's."""
+    inputs = np.zeros((len(table), layout.INPUT_SIZE))
+    for name, column in zip(('position', 'quaternion', 'twist', 'acceleration', 'wrench'),
+                            table_columns(table)):
+        inputs[:, layout.INPUT[name]] = column
+    inputs[:, layout.INPUT['gravity']] = (0.0, 0.0, -9.81)
     return inputs
 
 
 @njit
 def record(inputs, model, stream, outs, datas, rhss):
     """Run ``setpoint`` along the rows, keeping each row's out, A and b."""
-    (q_warm, inverse_warm, q_history, counters, history, joint_origins, joint_axes, leg_lu,
-     leg_pivots, leg_n, platform_lu, platform_pivots, data, rhs) = stream
-    stats, info = np.zeros(2), np.zeros(kin.INFO_SIZE + 1)
+    stats, info = np.zeros(layout.STATS_SIZE), np.zeros(kin.INFO_SIZE + 1)
     total = 0
     for row in range(len(inputs)):
-        status = ne.setpoint(inputs[row], 0, *model, q_warm, inverse_warm, q_history,
-                             counters, history, joint_origins, joint_axes, leg_lu, leg_pivots,
-                             leg_n, platform_lu, platform_pivots, data, rhs, outs[row],
-                             kin.motion_views(outs[row]), stats, info)
+        status = ne.setpoint(inputs[row], 0, model, stream, outs[row],
+                             layout.motion_views(outs[row]), stats, info)
         if status != 0:
             return -status
-        total += int(stats[0])
-        datas[row, :] = data
-        rhss[row, :] = rhs
+        total += int(stats[layout.STAT_ITERATIONS])
+        datas[row, :] = stream.data
+        rhss[row, :] = stream.rhs
     return total
 
 
 @njit
 def whole(inputs, model, stream, out):
     """Run the whole ``setpoint`` kernel along the rows (one stream)."""
-    (q_warm, inverse_warm, q_history, counters, history, joint_origins, joint_axes, leg_lu,
-     leg_pivots, leg_n, platform_lu, platform_pivots, data, rhs) = stream
-    stats, info = np.zeros(2), np.zeros(kin.INFO_SIZE + 1)
-    motion = kin.motion_views(out)
+    stats, info = np.zeros(layout.STATS_SIZE), np.zeros(kin.INFO_SIZE + 1)
+    motion = layout.motion_views(out)
     for row in range(len(inputs)):
-        ne.setpoint(inputs[row], 0, *model, q_warm, inverse_warm, q_history, counters, history,
-                    joint_origins, joint_axes, leg_lu, leg_pivots, leg_n, platform_lu,
-                    platform_pivots, data, rhs, out, motion, stats, info)
-    return counters[ne.FACTORISATIONS]
+        ne.setpoint(inputs[row], 0, model, stream, out, motion, stats, info)
+    return stream.counters[ne.FACTORISATIONS]
 
 
 @njit
@@ -108,7 +113,7 @@ def solution_inverses(outs):
 
 
 @njit
-def stage_kinematics(inputs, outs, inverses, constants, motion_wanted, out):
+def stage_kinematics(inputs, outs, inverses, legs, motion_wanted, out):
     """
     Run setpoint_kinematics on every row, warm-started as in the pipeline.
 
@@ -118,16 +123,18 @@ def stage_kinematics(inputs, outs, inverses, constants, motion_wanted, out):
     """
     q, jac_inv = np.empty((N_LEGS, 6)), np.empty((N_LEGS, 6, 6))
     rotation, info = np.empty((3, 3)), np.zeros(kin.INFO_SIZE)
-    motion = kin.motion_views(out)
+    motion = layout.motion_views(out)
     steps = 0
     for row in range(3, len(inputs)):
-        ne.warm_start(outs[row - 3:row, :36], 3, q.reshape(36))
+        ne.warm_start(outs[row - 3:row, layout.MOTION_Q:layout.MOTION_Q_STOP], 3,
+                      q.reshape(q.size))
         jac_inv[:, :, :] = inverses[row - 1]
         ne.rotation_from_inputs(inputs[row], 0, rotation, info)
-        kin.setpoint_kinematics(inputs[row, 0:3], rotation, inputs[row, 12:18],
-                                inputs[row, 18:24], q, jac_inv, True, *constants,
-                                motion_wanted, motion, info)
-        steps += int(motion[-1][7])
+        kin.setpoint_kinematics(inputs[row, layout.POSITION:layout.POSITION_STOP], rotation,
+                                inputs[row, layout.TWIST:layout.TWIST_STOP],
+                                inputs[row, layout.ACCELERATION:layout.ACCELERATION_STOP], q,
+                                jac_inv, True, legs, motion_wanted, motion, info)
+        steps += int(motion[-1][layout.IK_ITERATIONS])
     return steps
 
 
@@ -137,7 +144,8 @@ def stage_warm_copies(outs, inverses):
     q, jac_inv = np.empty((N_LEGS, 6)), np.empty((N_LEGS, 6, 6))
     total = 0.0
     for row in range(3, len(outs)):
-        ne.warm_start(outs[row - 3:row, :36], 3, q.reshape(36))
+        ne.warm_start(outs[row - 3:row, layout.MOTION_Q:layout.MOTION_Q_STOP], 3,
+                      q.reshape(q.size))
         jac_inv[:, :, :] = inverses[row - 1]
         total += q[0, 0] + jac_inv[0, 0, 0]
     return total
@@ -157,8 +165,8 @@ def stage_leg_jacobians(outs, jacobian_scale, inverse_scale):
 
 
 @njit
-def stage_rates(inputs, outs, constants):
-    com_local = constants[5]
+def stage_rates(inputs, outs, legs):
+    com_local = legs.com_local
     jac, jac_inv, work = np.empty((6, 6)), np.empty((6, 6)), np.empty((6, 6))
     lever, scratch = np.empty(3), np.empty((4, 6))
     for row in range(len(outs)):
@@ -170,9 +178,10 @@ def stage_rates(inputs, outs, constants):
         for j in range(N_LEGS):
             for c in range(3):
                 lever[c] = org[j, 5, c] - inputs[row, c]
-            kin.leg_rates(jac, jac_inv, lever, inputs[row, 12:18], inputs[row, 18:24],
-                          com_local, rot[j], org[j], qd[j], qdd[j], body_twist[j],
-                          body_twist_rate[j], com[j], com_acceleration[j], scratch)
+            kin.leg_rates(jac, jac_inv, lever, inputs[row, layout.TWIST:layout.TWIST_STOP],
+                          inputs[row, layout.ACCELERATION:layout.ACCELERATION_STOP], com_local,
+                          rot[j], org[j], qd[j], qdd[j], body_twist[j], body_twist_rate[j],
+                          com[j], com_acceleration[j], scratch)
     return 0
 
 
@@ -203,8 +212,12 @@ def stage_rhs(inputs, outs, mass, inertia, platform, rhs):
         ne.rotation_from_inputs(inputs[row], 0, rotation, info)
         (_, _, _, rot, org, body_twist, body_twist_rate, com, com_acceleration,
          _) = kin.motion_views(outs[row])
-        ne.right_hand_side(inputs[row, 0:3], rotation, inputs[row, 12:18], inputs[row, 18:24],
-                           inputs[row, 24:30], inputs[row, 30:33], mass, inertia, platform,
+        values = inputs[row]
+        ne.right_hand_side(values[layout.POSITION:layout.POSITION_STOP], rotation,
+                           values[layout.TWIST:layout.TWIST_STOP],
+                           values[layout.ACCELERATION:layout.ACCELERATION_STOP],
+                           values[layout.WRENCH:layout.WRENCH_STOP],
+                           values[layout.GRAVITY:layout.GRAVITY_STOP], mass, inertia, platform,
                            rot, org, body_twist, body_twist_rate, com, com_acceleration, True,
                            rhs)
     return 0
@@ -265,18 +278,19 @@ def stage_gmres(outs, datas, rhss, indptr, indices, settings, preconditioner, x)
 def stage_residual(outs, datas, rhss, indptr, indices):
     total = 0.0
     for row in range(len(rhss)):
-        x = outs[row, kin.MOTION_SIZE + 6:]
+        x = outs[row, layout.OUT_X:]
         total += ne.relative_residual(indptr, indices, datas[row], x, rhss[row], 1.0)
     return total
 
 
 @njit
 def stage_finish(outs, settings):
-    counters, history = np.zeros(ne.COUNTERS, np.int64), np.zeros((3, 156))
+    counters = np.zeros(ne.COUNTERS, np.int64)
+    history = np.zeros((3, layout.EXACT_SIZE))
     forces, stats, info = np.empty(6), np.zeros(2), np.zeros(kin.INFO_SIZE)
     for row in range(len(outs)):
         rot = kin.motion_views(outs[row])[3]
-        ne.finish(outs[row, kin.MOTION_SIZE + 6:], 1.0, 0.0, 1, rot, settings[0], settings[1],
+        ne.finish(outs[row, layout.OUT_X:], 1.0, 0.0, 1, rot, settings[0], settings[1],
                   counters, history, forces, stats, info)
     return 0
 
@@ -293,17 +307,16 @@ def best(function, repeats, *args):
 
 def fresh_stream(dyn):
     """Return a fresh copy of an InverseDynamics' stream arrays (warm starts forgotten)."""
-    stream = tuple(a.copy() for a in dyn._stream)
-    stream[0][:] = dyn.model.q_home
-    stream[3][:] = 0
+    stream = StreamState(**{name: a.copy() for name, a in dyn._stream._asdict().items()})
+    stream.q_warm[:] = dyn.model.q_home
+    stream.counters[:] = 0
     return stream
 
 
-def print_batch_times(inputs, repeats):
+def print_batch_times(table, repeats):
     """Print solve_batch's wall time on the rows, gmres and block, one and two threads."""
-    columns = (inputs[:, 0:3], inputs[:, 3:7], inputs[:, 12:18], inputs[:, 18:24],
-               inputs[:, 24:30])
-    print(f'\nsolve_batch of {len(inputs)} points, median / best of {repeats} (ms):')
+    columns = table_columns(table)
+    print(f'\nsolve_batch of {len(table)} points, median / best of {repeats} (ms):')
     for solver in ('gmres', 'block'):
         dyn = InverseDynamics(solver=solver)
         for count in (1, 2):
@@ -325,37 +338,40 @@ def main():
     parser.add_argument('--batch-only', action='store_true',
                         help='print only the solve_batch times (public API)')
     args = parser.parse_args()
-    inputs = trajectory(args.points)
+    table = make_table(args.points)     # its first motion: t, position, quaternion, …
     if args.batch_only:
-        print_batch_times(inputs, args.repeats)
+        print_batch_times(table, args.repeats)
         return
+    inputs = trajectory(table)
     numba.set_num_threads(1)
     n = args.points
     gmres, block = InverseDynamics(), InverseDynamics(solver='block')
     model, size = gmres._model_arrays, gmres.size
-    constants = gmres.kinematics.constants
-    mass, inertia, platform, src, sign, indices, indptr, settings = model[10:18]
-    outs = np.zeros((n, kin.MOTION_SIZE + 6 + size))
+    legs = gmres.kinematics.geometry
+    mass, inertia, platform = model.mass, model.inertia, model.platform
+    src, sign, indices, indptr = model.src, model.sign, model.indices, model.indptr
+    settings = model.settings
+    outs = np.zeros((n, layout.out_size(True)))
     datas, rhss = np.zeros((n, len(src))), np.zeros((n, size))
     start = time.perf_counter()
     total_iterations = record(inputs, model, fresh_stream(gmres), outs, datas, rhss)
     print(f'compiled the harness in {time.perf_counter() - start:.1f} s; {n} points, '
           f'gmres iterations {total_iterations / n:.2f} a point')
     preconditioner = tuple(a.copy() for a in gmres._preconditioner)
-    out, x, product = np.zeros(kin.MOTION_SIZE + 6 + size), np.zeros(size), np.zeros(size)
+    out, x, product = np.zeros(layout.out_size(True)), np.zeros(size), np.zeros(size)
     data, rhs = np.zeros(len(src)), np.zeros(size)
-    jac_scale, inv_scale = constants[6], constants[7]
+    jac_scale, inv_scale = legs.jacobian_scale, legs.inverse_scale
     inverses = solution_inverses(outs)
     block_model = block._model_arrays
     stages = [
         ('inputs', stage_inputs, (inputs,)),
         ('warm-start copies', stage_warm_copies, (outs, inverses)),
-        ('IK (with inputs)', stage_kinematics, (inputs, outs, inverses, constants, False, out)),
+        ('IK (with inputs)', stage_kinematics, (inputs, outs, inverses, legs, False, out)),
         ('kinematics (IK + motion, with inputs)', stage_kinematics,
-         (inputs, outs, inverses, constants, True, out)),
+         (inputs, outs, inverses, legs, True, out)),
         ('  leg J, J⁻¹, condition ×6', stage_leg_jacobians, (outs, jac_scale, inv_scale)),
         ('  leg J, J⁻¹ ×6', stage_leg_inverses, (outs,)),
-        ('  leg J, J⁻¹ ×6 + rates ×6', stage_rates, (inputs, outs, constants)),
+        ('  leg J, J⁻¹ ×6 + rates ×6', stage_rates, (inputs, outs, legs)),
         ('assemble A', stage_assemble, (outs, src, sign, data)),
         ('right-hand side b (with inputs)', stage_rhs,
          (inputs, outs, mass, inertia, platform, rhs)),
@@ -400,7 +416,7 @@ def main():
         print(f'  {name:<40} {value:7.2f}')
     print(f'\nwhole setpoint kernel along the points: gmres {1e6 * whole_gmres / n:.2f}, '
           f'block {1e6 * whole_block / n:.2f} µs a point')
-    print_batch_times(inputs, args.repeats)
+    print_batch_times(table, args.repeats)
 
 
 if __name__ == '__main__':

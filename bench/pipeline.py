@@ -30,6 +30,7 @@ import time
 import numpy as np
 from rrrp_dynamics.dynamics import InverseDynamics, warm_up
 from rrrp_dynamics.rotation import matrix_to_quaternion
+from rrrp_dynamics.system_layout import ACTUATOR_BLOCK, BLOCK_FORCES, force_column
 from rrrp_dynamics.trajectory import paper_state, paper_wrench_on_platform, SinusoidalMotion
 import scipy.sparse.linalg as spla
 
@@ -68,7 +69,8 @@ def literal_solve(dyn, setpoint):
                       maxiter=10, callback=lambda _: counter.__setitem__(0, counter[0] + 1),
                       callback_type='pr_norm')
     z4 = result.motion.rotation[:, 3, :, 2]
-    forces = np.einsum('jc,jc->j', x[36:54].reshape(6, 3), z4)    # f_4jz = f_4j·Z_4j
+    first = force_column.py_func(ACTUATOR_BLOCK, 0, 0)             # f_4j of the legs
+    forces = np.einsum('jc,jc->j', x[first:first + BLOCK_FORCES].reshape(6, 3), z4)
     return forces, counter[0], float(np.linalg.norm(matrix @ x - rhs) / np.linalg.norm(rhs))
 
 
