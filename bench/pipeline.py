@@ -69,7 +69,7 @@ def literal_solve(dyn, setpoint):
                       maxiter=10, callback=lambda _: counter.__setitem__(0, counter[0] + 1),
                       callback_type='pr_norm')
     z4 = result.motion.rotation[:, 3, :, 2]
-    first = force_column.py_func(ACTUATOR_BLOCK, 0, 0)             # f_4j of the legs
+    first = force_column(ACTUATOR_BLOCK, 0, 0)             # f_4j of the legs
     forces = np.einsum('jc,jc->j', x[first:first + BLOCK_FORCES].reshape(6, 3), z4)
     return forces, counter[0], float(np.linalg.norm(matrix @ x - rhs) / np.linalg.norm(rhs))
 

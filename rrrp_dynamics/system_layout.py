@@ -15,16 +15,21 @@ Besides: the pattern's value vector (``sparsity_pattern``: A's entries are gathe
 it), the input vector of one setpoint (INPUT_FIELDS), the motion buffer (MOTION_LAYOUT), the
 kernel's output buffer (motion, actuator forces, x) and a batch's result rows (ROW_LAYOUT).
 
-For the kernels: module-level integer constants and small compiled index functions; Python
-calls the same functions through their ``py_func``.  Nothing else writes an offset.
+For the kernels: module-level integer constants and small index functions, which Python
+calls as they are and the kernels inline.  Nothing else writes an offset.
 
 Core (no ROS): imports ``kernel_cache`` (numba's options), ``model`` (N_LEGS); numba.
 """
 from numba import njit
+from numba.extending import register_jitable
 import numpy as np
 
 from .kernel_cache import INNER_OPTIONS
 from .model import N_LEGS
+
+#: An index function: plain Python for Python, inlined where a kernel calls it (numba's IR
+#: inlining: no compiled function of its own, and none for each literal argument).
+_index = register_jitable(inline='always')
 
 
 def _offsets(sizes):
@@ -88,43 +93,43 @@ def system_size(exact: bool) -> int:
     return EXACT_SIZE if exact else PAPER_SIZE
 
 
-@njit(**INNER_OPTIONS)
+@_index
 def force_column(block, leg, component):
     """Column of f_kj, component 0…2 (block k 0…4 for joints 1, 2, 4, 5, 6; leg j 0…5)."""
     return FORCE_COLUMNS + BLOCK_FORCES * block + 3 * leg + component
 
 
-@njit(**INNER_OPTIONS)
+@_index
 def moment_column(block, leg, axis):
     """Column of τ_kjx (axis 0) or τ_kjy (axis 1)."""
     return MOMENT_COLUMNS + BLOCK_MOMENTS * block + 2 * leg + axis
 
 
-@njit(**INNER_OPTIONS)
+@_index
 def axial_column(leg):
     """Column of τ_4jz (``exact`` only)."""
     return AXIAL_COLUMNS + leg
 
 
-@njit(**INNER_OPTIONS)
+@_index
 def newton_row(body, leg, component):
     """Row of the Newton equation of leg body b (0…3: L1, L_s, L4, L5), component 0…2."""
     return NEWTON_ROWS + BODY_ROWS * body + 3 * leg + component
 
 
-@njit(**INNER_OPTIONS)
+@_index
 def euler_row(body, leg, component):
     """Row of the Euler equation (about O_B) of leg body b, component 0…2."""
     return EULER_ROWS + BODY_ROWS * body + 3 * leg + component
 
 
-@njit(**INNER_OPTIONS)
+@_index
 def axial_row(leg):
     """Row of L3's axial moment balance (``exact`` only)."""
     return AXIAL_ROWS + leg
 
 
-@njit(**INNER_OPTIONS)
+@_index
 def link_body(link):
     """Return the leg body (0…3) of link L1…L5 (0…4): L2 and L3 form L_s."""
     return link if link < 2 else link - 1
@@ -137,13 +142,13 @@ AXIS_VALUES = ORIGIN_VALUES + N_LEGS * JOINT_BLOCKS * 3
 VALUE_SIZE = AXIS_VALUES + N_LEGS * JOINT_BLOCKS * 9
 
 
-@njit(**INNER_OPTIONS)
+@_index
 def origin_value(leg, block, component):
     """Index of component c of the origin r of joint block k of leg j in the values."""
     return ORIGIN_VALUES + (leg * JOINT_BLOCKS + block) * 3 + component
 
 
-@njit(**INNER_OPTIONS)
+@_index
 def axis_value(leg, block, component, axis):
     """Index of component c of axis (0: X, 1: Y, 2: Z) of joint block k of leg j."""
     return AXIS_VALUES + ((leg * JOINT_BLOCKS + block) * 3 + component) * 3 + axis
@@ -160,9 +165,9 @@ def sparsity_pattern(exact: bool):
     Entry e of A is sign[e]·values[src[e]] of the value vector above (``assemble`` fills
     it), in row indices[e]; the entries of column c are indptr[c]:indptr[c + 1].
     """
-    fc, mc, ac = force_column.py_func, moment_column.py_func, axial_column.py_func
-    nr, er, xr = newton_row.py_func, euler_row.py_func, axial_row.py_func
-    rv, av = origin_value.py_func, axis_value.py_func
+    fc, mc, ac = force_column, moment_column, axial_column
+    nr, er, xr = newton_row, euler_row, axial_row
+    rv, av = origin_value, axis_value
     rows, cols, src, sign = [], [], [], []
 
     def add(row, col, source, s):

@@ -101,9 +101,8 @@ def test_rows_and_columns_are_contiguous_and_sum_to_the_system_sizes():
 
 
 def test_every_unknown_and_every_equation_has_one_index():
-    fc, mc, ac = (f.py_func for f in (layout.force_column, layout.moment_column,
-                                      layout.axial_column))
-    nr, er, xr = (f.py_func for f in (layout.newton_row, layout.euler_row, layout.axial_row))
+    fc, mc, ac = layout.force_column, layout.moment_column, layout.axial_column
+    nr, er, xr = layout.newton_row, layout.euler_row, layout.axial_row
     columns = ([fc(k, j, c) for k in range(5) for j in range(N_LEGS) for c in range(3)]
                + [mc(k, j, a) for k in range(5) for j in range(N_LEGS) for a in range(2)]
                + [ac(j) for j in range(N_LEGS)])
@@ -117,12 +116,12 @@ def test_every_unknown_and_every_equation_has_one_index():
     # paper Eq. 23: x = [F_1 F_2 F_4 F_5 F_6 τ_1 …]: f_4 of leg 1 after 2 blocks of 18
     assert fc(layout.ACTUATOR_BLOCK, 0, 0) == 36 and mc(4, 5, 1) == 149
     values = ([layout.ONE_VALUE]
-              + [layout.origin_value.py_func(j, k, c)
+              + [layout.origin_value(j, k, c)
                  for j in range(N_LEGS) for k in range(5) for c in range(3)]
-              + [layout.axis_value.py_func(j, k, c, a) for j in range(N_LEGS)
+              + [layout.axis_value(j, k, c, a) for j in range(N_LEGS)
                  for k in range(5) for c in range(3) for a in range(3)])
     assert sorted(values) == list(range(layout.VALUE_SIZE)) and layout.VALUE_SIZE == 361
-    assert [layout.link_body.py_func(link) for link in range(5)] == [0, 1, 1, 2, 3]
+    assert [layout.link_body(link) for link in range(5)] == [0, 1, 1, 2, 3]
 
 
 def test_the_flat_vectors_are_contiguous():
