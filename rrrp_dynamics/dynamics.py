@@ -29,7 +29,7 @@ from .drive import check_torque_limit, motor_outputs
 from .errors import InputError, KinematicsError, SolverError
 from .input_checks import (motor_torque_bound, orientation_of, put_orientation, put_orientations,
                            vector)
-from .kernel_state import checked, ModelArrays, StreamState
+from .kernel_state import checked, fields, ModelArrays, StreamState
 from .kinematics import INFO_SIZE, LegKinematics, LegMotion, raise_kinematics_error
 from .model import default_model, Model, N_LEGS
 from .results import batch_fields, BatchResult, DynamicsResult
@@ -113,6 +113,7 @@ class InverseDynamics:
             solver=_SOLVER_CODES[solver], exact=formulation == 'exact'))
         # The stream's state and work arrays (the kernel fills them in place).
         self._stream = self._new_stream(self.kinematics.warm, self.kinematics.warm_inverse)
+        self._stream_fields = fields(self._stream)
         self._out_size = out_size(formulation == 'exact')   # motion, actuator forces, x
         self._inputs = np.zeros((1, INPUT_SIZE))
         self._stats = np.zeros(STATS_SIZE)
@@ -133,6 +134,16 @@ class InverseDynamics:
             leg_n=np.zeros((N_LEGS, unknowns)), platform_lu=np.zeros((N_LEGS, N_LEGS)),
             platform_pivots=np.zeros(N_LEGS, dtype=np.int64),
             data=np.zeros(len(self._model_arrays.src)), rhs=np.zeros(self.size)))
+
+    @property
+    def _model_arrays(self) -> ModelArrays:
+        """Return the model's arrays that the kernels take (setting it sets their fields)."""
+        return self._model
+
+    @_model_arrays.setter
+    def _model_arrays(self, model: ModelArrays):
+        self._model = checked(model)
+        self._model_fields = fields(model)
 
     @property
     def _counters(self):
@@ -199,7 +210,7 @@ class InverseDynamics:
         kind = put_orientation(inputs, orientation)
         out = np.empty(self._out_size)
         kernel = ne.solve_rows.compiled()
-        status = kernel(self._inputs, kind, self._model_arrays, self._stream, 0, 1, out,
+        status = kernel(self._inputs, kind, self._model_fields, self._stream_fields, 0, 1, out,
                         self._stats, self._info, _NO_ROWS)
         if status == ne.NEEDS_FACTORISATION:
             status = self._solve_direct(out)
@@ -226,7 +237,7 @@ class InverseDynamics:
             self._counters[ne.HISTORY] = 0
             raise SolverError(f'the Newton–Euler matrix is singular ({err})') from None
         kernel = ne.complete_setpoint.compiled()
-        return kernel(self._model_arrays, self._stream, out, self._stats, self._info)
+        return kernel(self._model_fields, self._stream_fields, out, self._stats, self._info)
 
     def solve_batch(self, positions, orientations, twists, accels, wrenches=None,
                     gravity=None, *, threads: int | None = None) -> BatchResult:
@@ -274,7 +285,7 @@ class InverseDynamics:
                 stream = self._new_stream(self.model.q_home.astype(float),
                                           np.empty((N_LEGS, 6, 6)))
                 stats, info = np.zeros(STATS_SIZE), np.zeros(INFO_SIZE)
-                status = kernel(inputs, kind, self._model_arrays, stream, start, stop,
+                status = kernel(inputs, kind, self._model_fields, fields(stream), start, stop,
                                 np.empty(self._out_size), stats, info, rows)
                 outcomes[chunk] = (status, start + int(stats[STAT_ROWS]), info)
             except BaseException as err:    # noqa: B036 — re-raised in the calling thread

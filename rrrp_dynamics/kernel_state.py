@@ -8,14 +8,21 @@ the entry kernels' signatures are numba.typeof of prototypes (``signature``,
 ``prototype``), and ``checked`` names the field of a value that has another type.  The
 classes are defined at module level so that numba's cache pickles their types by reference.
 
-Core (no ROS): imports nothing of the package; numba.
+Python hands an entry kernel a state as its ``fields`` (a plain tuple in the class's own
+order: numba types a plain tuple of arrays at a call at the cost of separate arguments, a
+named one at several times that), and the kernel makes the named tuple of them again
+(``model_arrays``, ``stream_state``, ``leg_geometry``) before it reads anything.
+
+Core (no ROS): imports ``kernel_cache`` (numba's options); numba.
 """
 from typing import NamedTuple
 
 import numba
-from numba import types
+from numba import njit, types
 from numba.np.numpy_support import as_dtype
 import numpy as np
+
+from .kernel_cache import INNER_OPTIONS
 
 F1, F2, F3, F4 = (types.Array(types.float64, ndim, 'C') for ndim in (1, 2, 3, 4))
 I1, I2 = (types.Array(types.int64, ndim, 'C') for ndim in (1, 2))
@@ -117,3 +124,26 @@ def checked(value):
                 raise TypeError(f'{type(value).__name__}.{name} must be {kind}, got '
                                 f'{numba.typeof(field)}')
     return value
+
+
+def fields(state) -> tuple:
+    """Return a state's fields as a plain tuple in its class's order (nested states too)."""
+    return tuple(fields(value) if isinstance(value, tuple) else value for value in state)
+
+
+@njit(**INNER_OPTIONS)
+def leg_geometry(legs_fields):
+    """Return the LegGeometry of its ``fields``, inside a kernel."""
+    return LegGeometry(*legs_fields)
+
+
+@njit(**INNER_OPTIONS)
+def model_arrays(model_fields):
+    """Return the ModelArrays of its ``fields``, inside a kernel."""
+    return ModelArrays(LegGeometry(*model_fields[0]), *model_fields[1:])
+
+
+@njit(**INNER_OPTIONS)
+def stream_state(stream_fields):
+    """Return the StreamState of its ``fields``, inside a kernel."""
+    return StreamState(*stream_fields)

@@ -24,7 +24,7 @@ import numpy as np
 
 from . import kernel_cache
 from .errors import KinematicsError
-from .kernel_state import checked, LegGeometry, prototype, signature
+from .kernel_state import checked, fields, leg_geometry, LegGeometry, prototype, signature
 from .model import Model, N_LEGS
 from .rotation import cross
 from .system_layout import (IK_ITERATIONS, MOTION_LAYOUT, MOTION_OFFSETS, MOTION_SIZE,
@@ -449,12 +449,13 @@ _VECTOR, _TABLE, _STACK = np.empty(0), np.empty((0, 0)), np.empty((0, 0, 0))
 
 
 @entry(signature(types.int64, _VECTOR, _TABLE, _VECTOR, _VECTOR, _TABLE, _STACK, False,
-                 prototype(LegGeometry), False, _VECTOR, _VECTOR))
-def kinematics_kernel(position, rotation, twist, accel, q, jac_inv, have_inverse, legs,
-                      motion_wanted, out, info):
+                 fields(prototype(LegGeometry)), False, _VECTOR, _VECTOR))
+def kinematics_kernel(position, rotation, twist, accel, q, jac_inv, have_inverse,
+                      legs_fields, motion_wanted, out, info):
     """setpoint_kinematics compiled for the calls from Python (LegKinematics)."""
     return setpoint_kinematics(position, rotation, twist, accel, q, jac_inv, have_inverse,
-                               legs, motion_wanted, motion_views(out), info)
+                               leg_geometry(legs_fields), motion_wanted, motion_views(out),
+                               info)
 
 
 def raise_kinematics_error(status, info, model: Model):
@@ -613,6 +614,7 @@ class LegKinematics:
                   'lengths': lengths}
         self.geometry = checked(LegGeometry(**{name: np.ascontiguousarray(value, dtype=float)
                                                for name, value in arrays.items()}))
+        self._geometry_fields = fields(self.geometry)     # what the kernel takes
         self.warm = np.empty((N_LEGS, 6))              # the last solution
         self.warm_inverse = np.empty((N_LEGS, 6, 6))   # its inverse leg Jacobians
         self.info = np.zeros(INFO_SIZE)
@@ -630,7 +632,8 @@ class LegKinematics:
         accel = np.zeros(6) if accel is None else np.ascontiguousarray(accel, dtype=float)
         motion = LegMotion(np.zeros(MOTION_SIZE))
         status = kinematics_kernel(position, rotation, twist, accel, q, jac_inv, have_inverse,
-                                   self.geometry, motion_wanted, motion.values, self.info)
+                                   self._geometry_fields, motion_wanted, motion.values,
+                                   self.info)
         if status != OK:
             raise_kinematics_error(status, self.info, self.model)
         motion.q[:] = q

@@ -30,7 +30,8 @@ from numba import njit, types
 import numpy as np
 
 from .kernel_cache import INNER_OPTIONS
-from .kernel_state import ModelArrays, prototype, signature, StreamState
+from .kernel_state import (fields, model_arrays, ModelArrays, prototype, signature,
+                           stream_state, StreamState)
 from .kinematics import (ACTUATED_JOINT, copy_into, entry, OK, setpoint_kinematics,
                          within_extrapolation_limit)
 from .model import N_LEGS
@@ -757,9 +758,9 @@ def setpoint(inputs, orientation_kind, model, stream, out, motion, stats, info):
                   forces, stats, info)
 
 
-#: The argument types of the entry kernels: a table of rows, a vector, the state tuples.
+#: The argument types of the entry kernels: a table of rows, a vector, the states' fields.
 _TABLE, _VECTOR = np.empty((0, 0)), np.empty(0)
-_MODEL, _STREAM = prototype(ModelArrays), prototype(StreamState)
+_MODEL, _STREAM = fields(prototype(ModelArrays)), fields(prototype(StreamState))
 
 
 # The one compiled entry that runs ``setpoint``: solve() calls it on one row, solve_batch on
@@ -767,16 +768,19 @@ _MODEL, _STREAM = prototype(ModelArrays), prototype(StreamState)
 # ``setpoint`` would compile and optimise all of it a second time.
 @entry(signature(types.int64, _TABLE, 0, _MODEL, _STREAM, 0, 0, _VECTOR, _VECTOR, _VECTOR,
                  _TABLE), nogil=True)
-def solve_rows(inputs, orientation_kind, model, stream, start, stop, out, stats, info, rows):
+def solve_rows(inputs, orientation_kind, model_fields, stream_fields, start, stop, out, stats,
+               info, rows):
     """
     Run the pipeline over the rows start:stop of a table, as one stream.
 
     ``setpoint`` on the rows start:stop of inputs in order, each warm-started by the one
     before (the stream's arrays carry the state), into out (the last row's motion, forces
-    and x).  When rows has rows (ROW_LAYOUT), each row's results are copied into its row
-    there.  stats = [iterations, residual of the last row, rows done]; stops at the first
-    row that fails and returns its status (its figures in info), else OK.
+    and x); the model and the stream come as their ``kernel_state.fields``.  When rows has
+    rows (ROW_LAYOUT), each row's results are copied into its row there.  stats =
+    [iterations, residual of the last row, rows done]; stops at the first row that fails
+    and returns its status (its figures in info), else OK.
     """
+    model, stream = model_arrays(model_fields), stream_state(stream_fields)
     motion = motion_views(out)
     q, qd, qdd = motion[0], motion[1], motion[2]
     forces = out[OUT_FORCES:OUT_X]
@@ -800,8 +804,9 @@ def solve_rows(inputs, orientation_kind, model, stream, start, stop, out, stats,
 
 
 @entry(signature(types.int64, _MODEL, _STREAM, _VECTOR, _VECTOR, _VECTOR))
-def complete_setpoint(model, stream, out, stats, info):
+def complete_setpoint(model_fields, stream_fields, out, stats, info):
     """``finish`` for the ``direct`` solver, after scipy's sparse LU put x into out."""
+    model, stream = model_arrays(model_fields), stream_state(stream_fields)
     rot = motion_views(out)[3]
     forces, x = out[OUT_FORCES:OUT_X], out[OUT_X:]
     rhs, settings = stream.rhs, model.settings

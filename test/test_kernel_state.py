@@ -3,8 +3,8 @@ The kernels' state by name (kernel_state): the model and the stream as named tup
 
 Every state tuple is built with its fields named and read by name in the kernels, so two
 arrays of one type cannot be swapped by their order: fields given in another order give
-the same forces, a tuple of the same arrays without the names is refused by the kernel, a
-field of another type is named.  No kernel signature is a hand-written string.
+the same forces, the kernel takes each state's own fields and refuses another's, a field
+of another type is named.  No kernel signature is a hand-written string.
 """
 import ast
 from pathlib import Path
@@ -54,7 +54,9 @@ def test_state_tuples_are_built_with_named_fields_and_read_by_name():
         for node in ast.walk(tree):
             if (isinstance(node, ast.Call) and isinstance(node.func, ast.Name)
                     and node.func.id in STATES):
-                assert not node.args, f'{name}:{node.lineno}: {node.func.id} by position'
+                rebuilt = (name == 'kernel_state.py' and bool(node.args)   # of its own fields
+                           and isinstance(node.args[-1], ast.Starred))
+                assert not node.args or rebuilt, f'{name}:{node.lineno}: by position'
             if isinstance(node, ast.Subscript) and isinstance(node.value, ast.Name):
                 assert node.value.id not in ('model', 'stream', 'legs') or name not in (
                     'newton_euler.py', 'kinematics.py'), f'{name}:{node.lineno}: by index'
@@ -91,17 +93,21 @@ def test_fields_bind_by_name_not_by_order():
                                         state.accel).motion.leg_condition)
 
 
-def test_the_kernel_refuses_the_same_arrays_without_their_names():
+def test_the_kernel_gets_the_fields_of_the_right_state_only():
+    """The entry takes each state's fields (its class's own order) and no other state's."""
     dyn = InverseDynamics()
+    assert dyn._model_fields[0] == tuple(dyn.kinematics.geometry)
+    assert all(a is b for a, b in zip(dyn._stream_fields, dyn._stream))
     kernel = newton_euler.solve_rows.compiled()
     inputs = np.zeros((1, INPUT_SIZE))
     out = np.empty(dyn._out_size)
     arguments = (np.zeros(STATS_SIZE), np.zeros(9), np.empty((0, ROW_SIZE)))
     with pytest.raises(TypeError):
-        kernel(inputs, 0, tuple(dyn._model_arrays), dyn._stream, 0, 0, out, *arguments)
+        kernel(inputs, 0, dyn._stream_fields, dyn._model_fields, 0, 0, out, *arguments)
     with pytest.raises(TypeError):
-        kernel(inputs, 0, dyn._model_arrays, tuple(dyn._stream), 0, 0, out, *arguments)
-    assert kernel(inputs, 0, dyn._model_arrays, dyn._stream, 0, 0, out, *arguments) == 0
+        kernel(inputs, 0, dyn._model_arrays, dyn._stream, 0, 0, out, *arguments)
+    assert kernel(inputs, 0, dyn._model_fields, dyn._stream_fields, 0, 0, out,
+                  *arguments) == 0
 
 
 def test_a_field_of_another_type_is_named():
@@ -126,5 +132,5 @@ def test_the_signature_is_numbas_type_of_the_prototypes():
     assert numba.typeof(dyn._model_arrays) == kernel_state.kernel_type(ModelArrays)
     assert numba.typeof(dyn._stream) == kernel_state.kernel_type(StreamState)
     arguments = newton_euler.solve_rows.signature.args
-    assert arguments[2] == kernel_state.kernel_type(ModelArrays)
-    assert arguments[3] == kernel_state.kernel_type(StreamState)
+    assert arguments[2] == numba.typeof(kernel_state.fields(dyn._model_arrays))
+    assert arguments[3] == numba.typeof(kernel_state.fields(dyn._stream))

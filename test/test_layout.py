@@ -100,7 +100,7 @@ def test_the_package_and_the_offline_tools_load_no_ros():
 
 def test_the_layout_and_the_kernel_state_sit_at_the_bottom_of_the_core():
     """system_layout and kernel_state, which every kernel uses, import only the bottom."""
-    assert imports(PACKAGE / 'kernel_state.py')[0] == set()
+    assert imports(PACKAGE / 'kernel_state.py')[0] <= {'kernel_cache'}
     assert imports(PACKAGE / 'system_layout.py')[0] <= {'kernel_cache', 'model'}
     assert imports(PACKAGE / 'results.py')[0] <= {'drive', 'kinematics', 'model',
                                                   'system_layout'}
