@@ -272,4 +272,3 @@ def test_the_trajectory_output_carries_its_layout():
         np.testing.assert_array_equal(point.accelerations, result.qdd[k, :, 3])
         np.testing.assert_array_equal(point.effort, result.actuator_forces[k])
         assert (point.time_from_start.sec, point.time_from_start.nanosec) == tuple(times[k])
-
