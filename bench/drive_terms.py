@@ -23,10 +23,14 @@ import timeit
 
 import numpy as np
 from rrrp_dynamics.dynamics import InverseDynamics
+from rrrp_dynamics.kinematics import ACTUATED_JOINT
 from rrrp_dynamics.model import default_model, load_model
+from rrrp_dynamics.system_layout import ACTUATOR_BLOCK, euler_row, force_column
 from rrrp_dynamics.trajectory import paper_condition
+import scipy.sparse.linalg as spla
 
-L_S_EULER_ROWS = 75 + 18 * 1      # Euler rows of body L_s (paper Eq. 21 order: body, leg, xyz)
+#: The leg body of L_s = {L2, L3} (bodies 0…3: L1, L_s, L4, L5).
+L_S_BODY = 1
 
 
 def main():
@@ -47,12 +51,14 @@ def main():
         motion, motor = result.motion, result.motor
         z3 = motion.rotation[:, 2, :, 2]
         gyro = drive.rotor_inertia * motor.velocity[:, None] * np.cross(motion.omega[:, 1], z3)
-        matrix = dyn.assemble(motion)
-        rhs = dyn.right_hand_side(motion, state.position, state.rotation, state.twist,
-                                  state.accel, wrench, gravity)
-        rhs[L_S_EULER_ROWS:L_S_EULER_ROWS + 18] += gyro.ravel()
-        x, _, _ = dyn.solve_linear(matrix, rhs, motion)
-        with_gyro = dyn._actuator_forces(x, motion)
+        matrix, rhs = dyn.linear_system()
+        for j in range(6):
+            for c in range(3):
+                rhs[euler_row(L_S_BODY, j, c)] += gyro[j, c]
+        x = spla.spsolve(matrix, rhs)
+        z4 = motion.rotation[:, ACTUATED_JOINT, :, 2]
+        with_gyro = np.array([sum(x[force_column(ACTUATOR_BLOCK, j, c)] * z4[j, c]
+                                  for c in range(3)) for j in range(6)])
         rows['force'].append(result.actuator_forces)
         rows['torque'].append(motor.torque)
         rows['load'].append(motor.load_torque)
@@ -101,8 +107,9 @@ def print_cost(model):
         for _ in range(200):                # warm starts settled
             result = solve()
         times[name] = min(timeit.repeat(solve, number=300, repeat=5)) / 300
-    law = min(timeit.repeat(lambda: dyn._motor(result.actuator_forces, result.motion),
-                            number=3000, repeat=5)) / 3000
+    motion = result.motion
+    law = min(timeit.repeat(lambda: dyn._motor(result.actuator_forces, motion.q, motion.qd,
+                                               motion.qdd), number=3000, repeat=5)) / 3000
     print('cost: solve ' + ', '.join(f'{name} {t * 1e6:.0f} µs' for name, t in times.items())
           + f'; the drive law (and its torque check) {law * 1e6:.1f} µs a setpoint')
 
