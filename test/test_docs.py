@@ -18,6 +18,7 @@ The README's and doc/'s code blocks work as written.
 from __future__ import annotations
 
 import csv
+import importlib.util
 from pathlib import Path
 import re
 import shlex
@@ -204,6 +205,8 @@ def test_every_command_not_run_here_is_checked_otherwise():
 @pytest.mark.parametrize('doc', sorted({doc for doc, command in ALL_COMMANDS
                                         if runnable(command) is None}))
 def test_offline_commands_run_as_written(doc, tmp_path, monkeypatch, capsys):
+    if doc == 'doc/twin.md' and importlib.util.find_spec('mujoco') is None:
+        pytest.skip("the twin's commands need mujoco: pip install -e '.[sim]'")
     monkeypatch.chdir(tmp_path)
     write_paper_setpoints(tmp_path / 'traj.csv')
     shutil.copytree(ROOT / 'config', tmp_path / 'config')    # --model config/… as written
