@@ -17,8 +17,8 @@ from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescr
                                 ParameterType, SetParametersResult)
 from rclpy.exceptions import ParameterException
 
-from .contract import (DEFAULT_INPUT_TIMEOUT, DEFAULT_MAX_TRAJECTORY_POINTS,
-                       MISSING_MOTION_POLICIES, PLATFORM_JOINT, SYNC_POLICIES)
+from .contract import (BASE_FRAME, DEFAULT_INPUT_TIMEOUT, DEFAULT_MAX_TRAJECTORY_POINTS,
+                       MISSING_MOTION_POLICIES, PLATFORM_FRAME, PLATFORM_JOINT, SYNC_POLICIES)
 from .dynamics import FORMULATIONS, SOLVERS
 from .kinematics import SINGULARITY_CONDITION
 
@@ -40,11 +40,11 @@ PARAMETERS = {
         'installed share/rrrp_dynamics/config/paper_6rrrprr.yaml. Relative paths are relative '
         'to the working directory.', {}),
     'base_frame': (
-        'base', ParameterType.PARAMETER_STRING, True,
+        BASE_FRAME, ParameterType.PARAMETER_STRING, True,
         'Frame id of the base frame B: pose, twist and acceleration setpoints must carry it.',
         {}),
     'platform_frame': (
-        'platform', ParameterType.PARAMETER_STRING, True,
+        PLATFORM_FRAME, ParameterType.PARAMETER_STRING, True,
         'Frame id of the platform frame P: an external_wrench in it is rotated into B with '
         'the pose of its setpoint.', {}),
     'gravity': (

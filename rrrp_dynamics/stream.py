@@ -16,8 +16,9 @@ from __future__ import annotations
 import math
 
 from .cdr import Input, MultiDOFInput
-from .contract import (DEFAULT_INPUT_TIMEOUT, DEFAULT_MAX_TRAJECTORY_POINTS,
-                       MISSING_MOTION_POLICIES, NS, PLATFORM_JOINT, SYNC_POLICIES)
+from .contract import (BASE_FRAME, DEFAULT_INPUT_TIMEOUT, DEFAULT_MAX_TRAJECTORY_POINTS,
+                       MISSING_MOTION_POLICIES, NS, PLATFORM_FRAME, PLATFORM_JOINT,
+                       SYNC_POLICIES)
 from .counters import StreamCounters
 from .dynamics import InverseDynamics
 from .errors import SetpointError
@@ -33,7 +34,7 @@ class SetpointStream:
 
     def __init__(self, dynamics: InverseDynamics, sync_policy: str = 'latest',
                  missing_motion: str = 'reject', input_timeout: float = DEFAULT_INPUT_TIMEOUT,
-                 base_frame: str = 'base', platform_frame: str = 'platform',
+                 base_frame: str = BASE_FRAME, platform_frame: str = PLATFORM_FRAME,
                  platform_joint: str = PLATFORM_JOINT,
                  max_trajectory_points: int = DEFAULT_MAX_TRAJECTORY_POINTS):
         self.dynamics = dynamics
