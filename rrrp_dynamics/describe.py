@@ -92,8 +92,7 @@ def tip_inertia(model: Model, leg: int, share: float):
     platform = model.link('MP')
     rotation = model.platform_frames[leg - 1]
     com = rotation.T @ (platform.com - model.platform_points[leg - 1])
-    return share * platform.mass, com, share * (rotation.T @ np.diag(platform.inertia)
-                                                @ rotation)
+    return share * platform.mass, com, share * (rotation.T @ platform.inertia @ rotation)
 
 
 def _number(value) -> str:
@@ -172,9 +171,11 @@ def _urdf_link(robot, name, inertia, visual):
         inertial = ElementTree.SubElement(link, 'inertial')
         ElementTree.SubElement(inertial, 'origin', xyz=_text(inertia.com), rpy='0 0 0')
         ElementTree.SubElement(inertial, 'mass', value=_number(inertia.mass))
-        ixx, iyy, izz = (_number(v) for v in inertia.inertia)
-        ElementTree.SubElement(inertial, 'inertia', ixx=ixx, ixy='0.0', ixz='0.0', iyy=iyy,
-                               iyz='0.0', izz=izz)
+        matrix = inertia.inertia               # URDF's ixy… are the matrix's elements
+        ElementTree.SubElement(inertial, 'inertia', ixx=_number(matrix[0, 0]),
+                               ixy=_number(matrix[0, 1]), ixz=_number(matrix[0, 2]),
+                               iyy=_number(matrix[1, 1]), iyz=_number(matrix[1, 2]),
+                               izz=_number(matrix[2, 2]))
     if visual is not None:
         kind, size, xyz, rpy = visual
         element = ElementTree.SubElement(link, 'visual')
@@ -270,7 +271,7 @@ def mjcf(model: Model, *, tip_share: float = TIP_SHARE, weld_solref=WELD_SOLREF,
     ElementTree.SubElement(platform, 'freejoint', name=PLATFORM_LINK)
     link = model.link('MP')
     rest = 1.0 - N_LEGS * tip_share
-    _mjcf_full_inertial(platform, rest * link.mass, link.com, rest * np.diag(link.inertia))
+    _mjcf_full_inertial(platform, rest * link.mass, link.com, rest * link.inertia)
     _mjcf_geom(platform, _plate(model.platform_radius * 1.15, 0.012,
                                 model.platform_joint_depth), '0.3 0.5 0.8 1')
     ElementTree.SubElement(platform, 'site', name='platform_origin', size='0.005')
@@ -312,8 +313,13 @@ def mjcf_quaternion(rotation) -> np.ndarray:
 
 
 def _mjcf_inertial(body, inertia):
+    """Write a link's inertial: diaginertia when its matrix is diagonal, else fullinertia."""
+    matrix = inertia.inertia
+    if np.count_nonzero(matrix - np.diag(np.diagonal(matrix))):
+        _mjcf_full_inertial(body, inertia.mass, inertia.com, matrix)
+        return
     ElementTree.SubElement(body, 'inertial', pos=_text(inertia.com),
-                           mass=_number(inertia.mass), diaginertia=_text(inertia.inertia))
+                           mass=_number(inertia.mass), diaginertia=_text(np.diagonal(matrix)))
 
 
 def _mjcf_full_inertial(body, mass, com, inertia):

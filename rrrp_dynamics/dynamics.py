@@ -107,8 +107,9 @@ class InverseDynamics:
         self._model_arrays = checked(ModelArrays(
             legs=self.kinematics.geometry,
             mass=np.array([link.mass for link in links], float),
-            inertia=np.array([link.inertia for link in links], float),
-            platform=np.array([platform.mass, *platform.com, *platform.inertia], float),
+            inertia=np.array([np.diagonal(link.inertia) for link in links], float),
+            platform=np.array([platform.mass, *platform.com, *np.diagonal(platform.inertia)],
+                              float),
             src=src, sign=sign, indices=indices, indptr=indptr, settings=self._settings,
             solver=_SOLVER_CODES[solver], exact=formulation == 'exact'))
         # The stream's state and work arrays (the kernel fills them in place).

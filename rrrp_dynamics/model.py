@@ -5,12 +5,14 @@ The manipulator model: parameters of spec §2–4, the YAML loader and its valid
 file of the form of ``config/paper_6rrrprr.yaml`` and refuses anything it cannot use with a
 ``ModelError`` that names the file, the key and the reason.  Derived geometry (joint points,
 the fixed frames B_j and P_j, the home joint values) is computed once per model.
+``model_document(model)`` is the mapping of the file's form again (``model_from_dict`` of it
+equals the model); ``leg_friction`` is the legs' friction law at the actuator joint.
 
 Core (no ROS): imports ``errors`` and ``drive`` only (and numpy, pyyaml).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from functools import cached_property
 import math
 from pathlib import Path
@@ -24,23 +26,73 @@ from .errors import ModelError
 LINK_NAMES = ('L1', 'L2', 'L3', 'L4', 'L5', 'MP')
 N_LEGS = 6
 E_Z = np.array([0.0, 0.0, 1.0])
+#: The elements of a link's ``inertia`` in the model file: the three moments, then the three
+#: products of inertia as elements of the matrix (−∫xy dm: URDF's ixy, MJCF's fullinertia).
+INERTIA_ELEMENTS = ('Ixx', 'Iyy', 'Izz', 'Ixy', 'Ixz', 'Iyz')
+#: (row, column) of each of INERTIA_ELEMENTS in the 3×3 matrix.
+_INERTIA_INDEX = ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))
+#: The leg friction at the actuator joint (actuator.*, per leg; issue 20): f = F_v·q̇4 +
+#: F_c·tanh(q̇4/v_c) is added to the actuator force f_4jz.  Key -> default.
+LEG_FRICTION_KEYS = {'leg_viscous_friction': 0.0,       # F_v (N·s/m, ≥ 0)
+                     'leg_coulomb_friction': 0.0,       # F_c (N, ≥ 0)
+                     'leg_coulomb_velocity': 1.0e-3}    # v_c (m/s, > 0)
+#: Relative round-off allowed in the checks of an inertia matrix's principal moments.
+_INERTIA_TOLERANCE = 1e-12
 
 
-@dataclass(frozen=True)
+def _arrays_equal(a, b) -> bool:
+    """Compare two dataclasses of one type field by field (arrays by value)."""
+    if type(a) is not type(b):
+        return NotImplemented
+    for item in fields(a):
+        if not item.compare:
+            continue
+        x, y = getattr(a, item.name), getattr(b, item.name)
+        if isinstance(x, np.ndarray) or isinstance(y, np.ndarray):
+            if not np.array_equal(x, y):
+                return False
+        elif x != y:
+            return False
+    return True
+
+
+def inertia_matrix(elements) -> np.ndarray:
+    """Return the symmetric 3×3 matrix of [Ixx, Iyy, Izz] or [Ixx, Iyy, Izz, Ixy, Ixz, Iyz]."""
+    matrix = np.zeros((3, 3))
+    for value, (row, column) in zip(elements, _INERTIA_INDEX):
+        matrix[row, column] = matrix[column, row] = value
+    return matrix
+
+
+def inertia_elements(matrix) -> list:
+    """Return the model file's elements of an inertia matrix: 3 if it is diagonal, else 6."""
+    values = [float(matrix[row, column]) for row, column in _INERTIA_INDEX]
+    return values if any(values[3:]) else values[:3]
+
+
+@dataclass(frozen=True, eq=False)
 class LinkInertia:
     """
-    A rigid body: mass, centre of mass and principal moments.
+    A rigid body: mass, centre of mass and inertia matrix.
 
-    Mass in kg, centre of mass in its own frame (m), principal moments [Ixx, Iyy, Izz] about
-    the centre of mass, axes parallel to that frame (kg·m²).
+    Mass in kg, centre of mass in its own frame (m), the full symmetric inertia matrix about
+    the centre of mass, axes parallel to that frame (kg·m², shape (3, 3); diagonal when the
+    model file gives the principal moments [Ixx, Iyy, Izz]).  Equal when every value is.
     """
 
     mass: float
     com: np.ndarray
     inertia: np.ndarray
 
+    __eq__ = _arrays_equal
 
-@dataclass(frozen=True)
+
+def _per_leg(value) -> np.ndarray:
+    """Return a leg parameter as a new float array (6,): one number for every leg, or six."""
+    return np.array(np.broadcast_to(np.asarray(value, dtype=float), (N_LEGS,)))
+
+
+@dataclass(frozen=True, eq=False)
 class Model:
     """All parameters of spec §2–4 (lengths m, angles rad, masses kg)."""
 
@@ -57,8 +109,23 @@ class Model:
     max_actuator_force: float      # plausibility bound on |f_4jz| (N)
     gravity: np.ndarray            # default g in B (m/s²)
     links: dict = field(repr=False)  # name -> LinkInertia, names LINK_NAMES
-    source: str = '<default model>'
+    source: str = field(default='<default model>', compare=False)   # where it was read
     drive: Drive | None = None     # actuator.drive: the legs' ball-screw drive (None: none)
+    # The legs' friction at the actuator joint (6,) (LEG_FRICTION_KEYS, ``leg_friction``);
+    # distinct from the drive's motor-side friction.
+    leg_viscous_friction: np.ndarray = field(
+        default_factory=lambda: _per_leg(LEG_FRICTION_KEYS['leg_viscous_friction']))
+    leg_coulomb_friction: np.ndarray = field(
+        default_factory=lambda: _per_leg(LEG_FRICTION_KEYS['leg_coulomb_friction']))
+    leg_coulomb_velocity: np.ndarray = field(
+        default_factory=lambda: _per_leg(LEG_FRICTION_KEYS['leg_coulomb_velocity']))
+
+    __eq__ = _arrays_equal      # every parameter equal (``source`` aside)
+
+    def __post_init__(self):
+        # One number or six (dataclasses.replace passes what it is given): arrays (6,).
+        for key in LEG_FRICTION_KEYS:
+            object.__setattr__(self, key, _per_leg(getattr(self, key)))
 
     # ----- derived geometry (spec §2) -------------------------------------------------
     @cached_property
@@ -127,6 +194,18 @@ class Model:
         return self.links[name]
 
 
+def leg_friction(model: Model, qd4) -> np.ndarray:
+    """
+    Return the legs' friction forces at the actuator joint (N) at the joint rates q̇4 (m/s).
+
+    f_fric = F_v·q̇4 + F_c·tanh(q̇4/v_c) per leg (issue 20), qd4 of shape (…, 6); the
+    compiled kernels add their twin of this formula to the actuator forces f_4jz.
+    """
+    qd4 = np.asarray(qd4, dtype=float)
+    return (model.leg_viscous_friction * qd4
+            + model.leg_coulomb_friction * np.tanh(qd4 / model.leg_coulomb_velocity))
+
+
 # ----- the spec's model ---------------------------------------------------------------
 _DEFAULT = {
     'geometry': {
@@ -163,13 +242,13 @@ _SCHEMA = {
     'geometry': ('base_joint_height', 'platform_joint_depth', 'home_height', 'base_radius',
                  'platform_radius', 'base_pair_angle', 'platform_pair_angle'),
     'joints': ('base_offset', 'platform_offset', 'stroke'),
-    'actuator': ('max_force', 'drive'),
+    'actuator': ('max_force', 'drive', *LEG_FRICTION_KEYS),
     'gravity': None,
     'links': LINK_NAMES,
 }
 _LINK_KEYS = ('mass', 'com', 'inertia')
 #: Keys a section may leave out, by section.
-_OPTIONAL = {'actuator': ('drive',), 'actuator.drive': OPTIONAL_DRIVE_KEYS}
+_OPTIONAL = {'actuator': ('drive', *LEG_FRICTION_KEYS), 'actuator.drive': OPTIONAL_DRIVE_KEYS}
 
 
 class _UniqueKeyLoader(yaml.SafeLoader):
@@ -239,6 +318,7 @@ def model_from_dict(data, source: str = '<mapping>') -> Model:
     gravity = v.vector(data['gravity'], 'gravity', 3)
     drive = _drive(v, actuator['drive']) if 'drive' in actuator else None
 
+    friction = {key: _leg_parameter(v, actuator, key) for key in LEG_FRICTION_KEYS}
     links = {}
     for name in LINK_NAMES:
         key = f'links.{name}'
@@ -246,16 +326,7 @@ def model_from_dict(data, source: str = '<mapping>') -> Model:
         mass = v.number(entry['mass'], f'{key}.mass')
         v.check(mass > 0, f'{key}.mass', f'mass must be > 0, got {mass!r}')
         com = v.vector(entry['com'], f'{key}.com', 3)
-        inertia = v.vector(entry['inertia'], f'{key}.inertia', 3)
-        for axis, moment in zip(('Ixx', 'Iyy', 'Izz'), inertia):
-            v.check(moment >= 0, f'{key}.inertia',
-                    f'principal moment {axis} = {moment!r} is negative')
-        total = float(np.sum(inertia))
-        for axis, moment in zip(('Ixx', 'Iyy', 'Izz'), inertia):
-            v.check(2 * moment <= total * (1 + 1e-12), f'{key}.inertia',
-                    f'{axis} = {moment!r} exceeds the sum of the other two principal moments '
-                    '(triangle inequality broken: not a rigid body)')
-        links[name] = LinkInertia(mass, com, inertia)
+        links[name] = LinkInertia(mass, com, _inertia(v, entry['inertia'], f'{key}.inertia'))
 
     model = Model(
         base_joint_height=g['base_joint_height'], platform_joint_depth=g['platform_joint_depth'],
@@ -265,13 +336,119 @@ def model_from_dict(data, source: str = '<mapping>') -> Model:
         platform_pair_angle=math.radians(g['platform_pair_angle']),
         base_offset=offsets['base_offset'], platform_offset=offsets['platform_offset'],
         stroke=(stroke[0], stroke[1]), max_actuator_force=max_force, gravity=gravity,
-        links=links, source=source, drive=drive)
+        links=links, source=source, drive=drive, **friction)
     v.check(model.home_height - model.platform_joint_depth > model.base_joint_height,
             'geometry.home_height', 'the platform joints must be above the base joints at home')
     q4_home = float(model.q_home[0, 3])
     v.check(stroke[0] <= q4_home <= stroke[1], 'joints.stroke',
             f'the home pose needs q4 = {q4_home:.9g} m, outside the stroke limits')
     return model
+
+
+def _inertia(v, value, key) -> np.ndarray:
+    """
+    Read a link's inertia: 3 principal moments or 6 elements; a rigid body's or refused.
+
+    The matrix must be positive semi-definite and its principal moments (eigenvalues) obey
+    the triangle inequality (each ≤ the sum of the other two), both to a relative round-off
+    of _INERTIA_TOLERANCE of the trace.  A diagonal matrix names its moments Ixx, Iyy, Izz.
+    """
+    v.check(isinstance(value, list) and len(value) in (3, 6), key,
+            'must be a list of 3 numbers [Ixx, Iyy, Izz] or of 6 [Ixx, Iyy, Izz, Ixy, Ixz, '
+            f'Iyz], got {value!r}')
+    elements = [v.number(x, f'{key}[{i}]') for i, x in enumerate(value)]
+    matrix = inertia_matrix(elements)
+    if not any(elements[3:]):                     # principal axes: the frame's own
+        moments, names = elements[:3], INERTIA_ELEMENTS[:3]
+        for axis, moment in zip(names, moments):
+            v.check(moment >= 0, key, f'principal moment {axis} = {moment!r} is negative')
+    else:
+        moments = [float(x) for x in np.linalg.eigvalsh(matrix)]      # ascending
+        names = ('λ1 (the smallest eigenvalue)', 'λ2', 'λ3 (the largest eigenvalue)')
+        slack = _INERTIA_TOLERANCE * abs(float(np.trace(matrix)))
+        v.check(moments[0] >= -slack, key,
+                f'not positive semi-definite: the principal moment {names[0]} = '
+                f'{moments[0]:.6g} is negative (eigenvalues {moments[0]:.6g}, '
+                f'{moments[1]:.6g}, {moments[2]:.6g} kg·m²)')
+    total = float(np.sum(moments))
+    for axis, moment in zip(names, moments):
+        v.check(2 * moment <= total * (1 + _INERTIA_TOLERANCE), key,
+                f'principal moment {axis} = {moment:.6g} exceeds the sum of the other two '
+                f'({total - moment:.6g}) by {2 * moment - total:.3g} kg·m² (triangle '
+                'inequality broken: not a rigid body)')
+    return matrix
+
+
+def _leg_parameter(v, actuator, key) -> np.ndarray:
+    """Read one of LEG_FRICTION_KEYS: one number or a list of six; its default if absent."""
+    value = actuator.get(key, LEG_FRICTION_KEYS[key])
+    where = f'actuator.{key}'
+    if isinstance(value, list):
+        v.check(len(value) == N_LEGS, where,
+                f'must be one number or a list of {N_LEGS} (one per leg), got {len(value)}: '
+                f'{value!r}')
+        values = np.array([v.number(x, f'{where}[{j}]') for j, x in enumerate(value)])
+    else:
+        values = _per_leg(v.number(value, where))
+    for j, x in enumerate(values):
+        leg = f'leg {j + 1}: ' if isinstance(value, list) else ''
+        if key == 'leg_coulomb_velocity':
+            v.check(x > 0, where, f'{leg}must be > 0 (m/s), got {float(x)!r}: the Coulomb term '
+                    'F_c·tanh(q̇4/v_c) needs a positive smoothing velocity (a small one '
+                    'approaches the sign function)')
+        else:
+            v.check(x >= 0, where, f'{leg}must be ≥ 0, got {float(x)!r}')
+    return values
+
+
+def model_document(model: Model) -> dict:
+    """
+    Return the mapping of the model file's form of a model (yaml.safe_dump writes it).
+
+    Angles in degrees as the file has them (each the value whose radians are the model's
+    exactly), an inertia as 3 principal moments when the matrix is diagonal, else its 6
+    elements; the drive section and the leg friction keys only where the model has them
+    (a friction as one number when the six legs' are equal).  ``model_from_dict`` of it
+    equals the model.
+    """
+    links = {name: {'mass': float(link.mass), 'com': [float(x) for x in link.com],
+                    'inertia': inertia_elements(link.inertia)}
+             for name, link in model.links.items()}
+    actuator = {'max_force': float(model.max_actuator_force)}
+    if model.drive is not None:
+        actuator['drive'] = {key: float(getattr(model.drive, key)) for key in DRIVE_KEYS
+                             if getattr(model.drive, key) is not None}
+    for key, default in LEG_FRICTION_KEYS.items():
+        values = getattr(model, key)
+        if np.any(values != default):
+            actuator[key] = (float(values[0]) if np.all(values == values[0])
+                             else [float(x) for x in values])
+    return {
+        'geometry': {
+            'base_joint_height': float(model.base_joint_height),
+            'platform_joint_depth': float(model.platform_joint_depth),
+            'home_height': float(model.home_height), 'base_radius': float(model.base_radius),
+            'platform_radius': float(model.platform_radius),
+            'base_pair_angle': _degrees(model.base_pair_angle),
+            'platform_pair_angle': _degrees(model.platform_pair_angle)},
+        'joints': {'base_offset': float(model.base_offset),
+                   'platform_offset': float(model.platform_offset),
+                   'stroke': [float(x) for x in model.stroke]},
+        'actuator': actuator,
+        'gravity': [float(x) for x in model.gravity],
+        'links': links,
+    }
+
+
+def _degrees(angle: float) -> float:
+    """Return the degrees d of an angle in rad with math.radians(d) == angle, short if can be."""
+    exact = math.degrees(angle)
+    candidates = [round(exact, digits) for digits in (6, 9, 12)] + [exact]
+    below = above = exact
+    for _ in range(4):                          # a few ulps either side
+        below, above = math.nextafter(below, -math.inf), math.nextafter(above, math.inf)
+        candidates += [below, above]
+    return next((d for d in candidates if math.radians(d) == angle), exact)
 
 
 def _drive(v, data) -> Drive:

@@ -99,7 +99,7 @@ def _power_terms(dyn, result, state, wrench, gravity):
         link = model.links[name]
         v_c, a_c = motion.com_velocity[:, i], motion.com_acceleration[:, i]
         w, wd, rot = motion.omega[:, i], motion.omega_dot[:, i], motion.rotation[:, i]
-        inertia = rot @ np.diag(link.inertia) @ np.swapaxes(rot, 1, 2)
+        inertia = rot @ link.inertia @ np.swapaxes(rot, 1, 2)
         supplied += link.mass * float(np.sum(v_c @ gravity))
         kinetic_rate += link.mass * float(np.sum(a_c * v_c))
         kinetic_rate += float(np.sum(w * (inertia @ wd[..., None])[..., 0]))
@@ -108,7 +108,7 @@ def _power_terms(dyn, result, state, wrench, gravity):
     c = state.rotation @ mp.com
     v_c = v + np.cross(w, c)
     a_c = a + np.cross(alpha, c) + np.cross(w, np.cross(w, c))
-    inertia = state.rotation @ np.diag(mp.inertia) @ state.rotation.T
+    inertia = state.rotation @ mp.inertia @ state.rotation.T
     supplied += mp.mass * v_c @ gravity + wrench[:3] @ v + wrench[3:] @ w
     kinetic_rate += mp.mass * a_c @ v_c + w @ inertia @ alpha
     return supplied, kinetic_rate
@@ -162,7 +162,7 @@ def stewart_closed_form(model, state, wrench, gravity):
     mp = model.links['MP']
     c = rot @ mp.com
     a_c = a + np.cross(alpha, c) + np.cross(w, np.cross(w, c))
-    inertia = rot @ np.diag(mp.inertia) @ rot.T
+    inertia = rot @ mp.inertia @ rot.T
     newton = mp.mass * (a_c - gravity) - wrench[:3]
     euler = inertia @ alpha + np.cross(w, inertia @ w) + np.cross(c, mp.mass * (a_c - gravity))
     jacobian_t = np.vstack([s.T, np.cross(r, s).T])          # 6 × 6

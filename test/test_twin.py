@@ -106,14 +106,14 @@ def test_urdf_inertials_and_limits_are_the_models(tmp_path):
             assert inertial.mass == link.mass
             assert np.array_equal(inertial.origin[:3, 3], link.com)
             assert np.array_equal(inertial.origin[:3, :3], np.eye(3))
-            assert np.array_equal(inertial.inertia, np.diag(link.inertia))
+            assert np.array_equal(inertial.inertia, link.inertia)
         assert robot.link_map[describe.link_name(leg, 6)].inertial is None
         limit = robot.joint_map[describe.joint_name(leg, 4)].limit
         assert (limit.lower, limit.upper) == model.stroke
         assert robot.joint_map[describe.joint_name(leg, 4)].type == 'prismatic'
     inertial = robot.link_map['platform'].inertial
     assert inertial.mass == 9.0 and np.array_equal(inertial.origin[:3, 3], model.link('MP').com)
-    assert np.array_equal(inertial.inertia, np.diag(model.link('MP').inertia))
+    assert np.array_equal(inertial.inertia, model.link('MP').inertia)
 
 
 # ----- the MJCF ------------------------------------------------------------------------------
@@ -143,7 +143,7 @@ def test_mjcf_bodies_carry_the_models_inertia():
         inertia += about_com + mj.body_mass[b] * (c @ c * np.eye(3) - np.outer(c, c))
     link = model.link('MP')
     c = link.com
-    wanted = np.diag(link.inertia) + link.mass * (c @ c * np.eye(3) - np.outer(c, c))
+    wanted = link.inertia + link.mass * (c @ c * np.eye(3) - np.outer(c, c))
     assert mass == pytest.approx(link.mass, rel=1e-12)
     assert np.abs(first / mass - c).max() <= 1e-12
     assert np.abs(inertia - wanted).max() <= 1e-12 * np.abs(wanted).max()
