@@ -206,7 +206,7 @@ def stage_assemble(outs, src, sign, data):
 
 
 @njit
-def stage_rhs(inputs, outs, mass, inertia, platform, rhs):
+def stage_rhs(inputs, outs, mass, inertia, platform_mass, platform_com, platform_inertia, rhs):
     rotation, info = np.empty((3, 3)), np.zeros(kin.INFO_SIZE)
     for row in range(len(outs)):
         ne.rotation_from_inputs(inputs[row], 0, rotation, info)
@@ -217,9 +217,9 @@ def stage_rhs(inputs, outs, mass, inertia, platform, rhs):
                            values[layout.TWIST:layout.TWIST_STOP],
                            values[layout.ACCELERATION:layout.ACCELERATION_STOP],
                            values[layout.WRENCH:layout.WRENCH_STOP],
-                           values[layout.GRAVITY:layout.GRAVITY_STOP], mass, inertia, platform,
-                           rot, org, body_twist, body_twist_rate, com, com_acceleration, True,
-                           rhs)
+                           values[layout.GRAVITY:layout.GRAVITY_STOP], mass, inertia,
+                           platform_mass, platform_com, platform_inertia, rot, org, body_twist,
+                           body_twist_rate, com, com_acceleration, True, rhs)
     return 0
 
 
@@ -253,7 +253,7 @@ def stage_multiply(datas, indptr, indices, x, out):
 
 
 @njit
-def stage_gmres(outs, datas, rhss, indptr, indices, settings, preconditioner, x):
+def stage_gmres(outs, datas, rhss, indptr, indices, model, preconditioner, x):
     """solve_gmres + finish along the rows; returns (iterations, factorisations)."""
     (joint_origins, joint_axes, leg_lu, leg_pivots, leg_n, platform_lu,
      platform_pivots) = preconditioner
@@ -261,15 +261,16 @@ def stage_gmres(outs, datas, rhss, indptr, indices, settings, preconditioner, x)
     forces, stats, info = np.empty(6), np.zeros(2), np.zeros(kin.INFO_SIZE)
     total = 0
     for row in range(len(rhss)):
-        rot, org = kin.motion_views(outs[row])[3:5]
+        motion = kin.motion_views(outs[row])
+        qd, rot, org = motion[1], motion[3], motion[4]
         rhs = rhss[row]
         b_norm = np.sqrt(np.dot(rhs, rhs))
         status, iterations, residual = ne.solve_gmres(
-            indptr, indices, datas[row], rhs, b_norm, True, settings[0], counters, history,
-            joint_origins, joint_axes, leg_lu, leg_pivots, leg_n, platform_lu,
+            indptr, indices, datas[row], rhs, b_norm, True, model.settings[0], counters,
+            history, joint_origins, joint_axes, leg_lu, leg_pivots, leg_n, platform_lu,
             platform_pivots, rot, org, x)
-        ne.finish(x, b_norm, residual, iterations, rot, settings[0], settings[1], counters,
-                  history, forces, stats, info)
+        ne.finish(x, b_norm, residual, iterations, rot, qd, model, counters, history, forces,
+                  stats, info)
         total += iterations
     return total, counters[ne.FACTORISATIONS]
 
@@ -284,13 +285,13 @@ def stage_residual(outs, datas, rhss, indptr, indices):
 
 
 @njit
-def stage_finish(outs, settings):
+def stage_finish(outs, model):
     counters = np.zeros(ne.COUNTERS, np.int64)
     history = np.zeros((3, layout.EXACT_SIZE))
     forces, stats, info = np.empty(6), np.zeros(2), np.zeros(kin.INFO_SIZE)
     for row in range(len(outs)):
-        rot = kin.motion_views(outs[row])[3]
-        ne.finish(outs[row, layout.OUT_X:], 1.0, 0.0, 1, rot, settings[0], settings[1],
+        motion = kin.motion_views(outs[row])
+        ne.finish(outs[row, layout.OUT_X:], 1.0, 0.0, 1, motion[3], motion[1], model,
                   counters, history, forces, stats, info)
     return 0
 
@@ -348,9 +349,9 @@ def main():
     gmres, block = InverseDynamics(), InverseDynamics(solver='block')
     model, size = gmres._model_arrays, gmres.size
     legs = gmres.kinematics.geometry
-    mass, inertia, platform = model.mass, model.inertia, model.platform
+    mass, inertia = model.mass, model.inertia
+    platform = model.platform_mass, model.platform_com, model.platform_inertia
     src, sign, indices, indptr = model.src, model.sign, model.indices, model.indptr
-    settings = model.settings
     outs = np.zeros((n, layout.out_size(True)))
     datas, rhss = np.zeros((n, len(src))), np.zeros((n, size))
     start = time.perf_counter()
@@ -374,14 +375,14 @@ def main():
         ('  leg J, J⁻¹ ×6 + rates ×6', stage_rates, (inputs, outs, legs)),
         ('assemble A', stage_assemble, (outs, src, sign, data)),
         ('right-hand side b (with inputs)', stage_rhs,
-         (inputs, outs, mass, inertia, platform, rhs)),
+         (inputs, outs, mass, inertia, *platform, rhs)),
         ('block factorisation', stage_factor, (outs, preconditioner)),
         ('block apply (x = M b)', stage_apply, (rhss, preconditioner, x)),
         ('sparse product A x', stage_multiply, (datas, indptr, indices, x, product)),
         ('GMRES (solve_gmres + finish)', stage_gmres,
-         (outs, datas, rhss, indptr, indices, settings, preconditioner, x)),
+         (outs, datas, rhss, indptr, indices, model, preconditioner, x)),
         ('relative residual', stage_residual, (outs, datas, rhss, indptr, indices)),
-        ('finish', stage_finish, (outs, settings)),
+        ('finish', stage_finish, (outs, model)),
     ]
     times, results = {}, {}
     for name, function, stage_args in stages:

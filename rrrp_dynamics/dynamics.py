@@ -10,7 +10,10 @@ threads of its own (the kernel releases the GIL).  The numbering of the unknowns
 equations and the input vector is ``system_layout``'s, which also builds the sparsity
 pattern of A (CSC); the ``direct`` solver factorises A with scipy's sparse LU.  The kernels
 take the model and a stream as named tuples (``kernel_state``).  The results are
-``results``'; the argument checks ``input_checks``'.
+``results``'; the argument checks ``input_checks``'.  The actuator forces are the rigid
+body's plus the legs' friction at q̇4 (``model.leg_friction``, added by the kernel), and
+they are what the drive law and max_actuator_force see; the joint wrenches (x) stay the
+rigid body's.
 
 Core (no ROS): imports ``drive``, ``errors``, ``input_checks``, ``kernel_state``,
 ``kinematics``, ``model``, ``newton_euler``, ``results``, ``rotation``, ``system_layout``;
@@ -107,9 +110,13 @@ class InverseDynamics:
         self._model_arrays = checked(ModelArrays(
             legs=self.kinematics.geometry,
             mass=np.array([link.mass for link in links], float),
-            inertia=np.array([np.diagonal(link.inertia) for link in links], float),
-            platform=np.array([platform.mass, *platform.com, *np.diagonal(platform.inertia)],
-                              float),
+            inertia=np.array([link.inertia for link in links], float),
+            platform_mass=float(platform.mass),
+            platform_com=np.array(platform.com, float),
+            platform_inertia=np.array(platform.inertia, float),
+            leg_viscous_friction=np.array(self.model.leg_viscous_friction, float),
+            leg_coulomb_friction=np.array(self.model.leg_coulomb_friction, float),
+            leg_coulomb_velocity=np.array(self.model.leg_coulomb_velocity, float),
             src=src, sign=sign, indices=indices, indptr=indptr, settings=self._settings,
             solver=_SOLVER_CODES[solver], exact=formulation == 'exact'))
         # The stream's state and work arrays (the kernel fills them in place).

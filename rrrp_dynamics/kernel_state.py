@@ -48,8 +48,14 @@ class ModelArrays(NamedTuple):
 
     legs: LegGeometry
     mass: F1                # (5,) m of L1…L5
-    inertia: F2             # (5, 3) their principal moments of inertia
-    platform: F1            # (7,) m, centre of mass (3) in P, principal inertia (3)
+    inertia: F3             # (5, 3, 3) their inertia matrices about the centre of mass,
+    #                         each in the link's own frame
+    platform_mass: types.float64
+    platform_com: F1        # (3,) the platform's centre of mass in P
+    platform_inertia: F2    # (3, 3) its inertia matrix about the centre of mass, in P
+    leg_viscous_friction: F1    # (6,) F_v of each leg (model.leg_friction)
+    leg_coulomb_friction: F1    # (6,) F_c
+    leg_coulomb_velocity: F1    # (6,) v_c
     src: I1                 # A's sparsity pattern (system_layout.sparsity_pattern)
     sign: F1
     indices: I1

@@ -115,19 +115,29 @@ def rotation_from_inputs(inputs, orientation_kind, rotation, info):
 
 
 @njit(**_INNER)
-def euler_term(rot, principal, omega, omega_dot, out):
-    """Set out = I ω̇ + ω × I ω in B, I = R diag(principal) Rᵀ (= d/dt(I ω), Eq. 14)."""
-    # Body-frame ω and ω̇ (Rᵀω), and I ω there.
+def euler_term(rot, inertia, omega, omega_dot, out):
+    """
+    Set out = I ω̇ + ω × I ω in B, I = R I_body Rᵀ (= d/dt(I ω), Eq. 14).
+
+    inertia: I_body, the full symmetric inertia matrix about the centre of mass in the
+    body's own frame, whose rotation in B is rot.  Computed in that frame (ω_b = Rᵀω):
+    R (I_body ω̇_b + ω_b × I_body ω_b).
+    """
     w0 = rot[0, 0] * omega[0] + rot[1, 0] * omega[1] + rot[2, 0] * omega[2]
     w1 = rot[0, 1] * omega[0] + rot[1, 1] * omega[1] + rot[2, 1] * omega[2]
     w2 = rot[0, 2] * omega[0] + rot[1, 2] * omega[1] + rot[2, 2] * omega[2]
     wd0 = rot[0, 0] * omega_dot[0] + rot[1, 0] * omega_dot[1] + rot[2, 0] * omega_dot[2]
     wd1 = rot[0, 1] * omega_dot[0] + rot[1, 1] * omega_dot[1] + rot[2, 1] * omega_dot[2]
     wd2 = rot[0, 2] * omega_dot[0] + rot[1, 2] * omega_dot[1] + rot[2, 2] * omega_dot[2]
-    iw0, iw1, iw2 = principal[0] * w0, principal[1] * w1, principal[2] * w2
-    local0 = principal[0] * wd0 + w1 * iw2 - w2 * iw1
-    local1 = principal[1] * wd1 + w2 * iw0 - w0 * iw2
-    local2 = principal[2] * wd2 + w0 * iw1 - w1 * iw0
+    iw0 = inertia[0, 0] * w0 + inertia[0, 1] * w1 + inertia[0, 2] * w2
+    iw1 = inertia[1, 0] * w0 + inertia[1, 1] * w1 + inertia[1, 2] * w2
+    iw2 = inertia[2, 0] * w0 + inertia[2, 1] * w1 + inertia[2, 2] * w2
+    local0 = (inertia[0, 0] * wd0 + inertia[0, 1] * wd1 + inertia[0, 2] * wd2
+              + w1 * iw2 - w2 * iw1)
+    local1 = (inertia[1, 0] * wd0 + inertia[1, 1] * wd1 + inertia[1, 2] * wd2
+              + w2 * iw0 - w0 * iw2)
+    local2 = (inertia[2, 0] * wd0 + inertia[2, 1] * wd1 + inertia[2, 2] * wd2
+              + w0 * iw1 - w1 * iw0)
     for a in range(3):
         out[a] = rot[a, 0] * local0 + rot[a, 1] * local1 + rot[a, 2] * local2
 
@@ -142,9 +152,14 @@ def cross_add(a, b, scale, out):
 
 @njit(**_INNER)
 def right_hand_side(position, rotation, twist, accel, wrench, gravity, mass, inertia,
-                    platform, rot, org, body_twist, body_twist_rate, com, com_acceleration,
-                    exact, b):
-    """Fill b of Eq. 21: inertial and gravity terms of every body, the applied wrench."""
+                    platform_mass, platform_com, platform_inertia, rot, org, body_twist,
+                    body_twist_rate, com, com_acceleration, exact, b):
+    """
+    Fill b of Eq. 21: inertial and gravity terms of every body, the applied wrench.
+
+    mass (5,) and inertia (5, 3, 3) of L1…L5 (each matrix about the centre of mass, in the
+    link's frame), the platform's mass, centre of mass (3,) and inertia matrix (3, 3) in P.
+    """
     inertial, euler, moment = np.empty(3), np.empty(3), np.empty(3)
     lever = np.empty(3)
     for j in range(N_LEGS):
@@ -175,17 +190,17 @@ def right_hand_side(position, rotation, twist, accel, wrench, gravity, mass, ine
     w, alpha = twist[3:], accel[3:]
     c_mp, w_c, mp_inertial, mp_euler = np.empty(3), np.zeros(3), np.empty(3), np.empty(3)
     for a in range(3):
-        c_mp[a] = (rotation[a, 0] * platform[1] + rotation[a, 1] * platform[2]
-                   + rotation[a, 2] * platform[3])
+        c_mp[a] = (rotation[a, 0] * platform_com[0] + rotation[a, 1] * platform_com[1]
+                   + rotation[a, 2] * platform_com[2])
     cross_add(w, c_mp, 1.0, w_c)
     for a in range(3):
         mp_inertial[a] = accel[a] - gravity[a]
     cross_add(alpha, c_mp, 1.0, mp_inertial)
     cross_add(w, w_c, 1.0, mp_inertial)
     for a in range(3):
-        mp_inertial[a] *= platform[0]
+        mp_inertial[a] *= platform_mass
         b[PLATFORM_NEWTON_ROWS + a] = mp_inertial[a] - wrench[a]
-    euler_term(rotation, platform[4:7], w, alpha, mp_euler)
+    euler_term(rotation, platform_inertia, w, alpha, mp_euler)
     for a in range(3):
         lever[a] = position[a] + c_mp[a]
         mp_euler[a] -= wrench[3 + a]
@@ -586,14 +601,27 @@ def remember(history, count, values):
 
 
 @njit(**_INNER)
-def finish(x, b_norm, residual, iterations, rot, rtol, max_force, counters, history, forces,
-           stats, info):
+def leg_friction(viscous, coulomb, velocity, qd4):
+    """Return a leg's friction force F_v·q̇4 + F_c·tanh(q̇4/v_c) (model.leg_friction's twin)."""
+    if coulomb == 0.0:                          # no Coulomb term: no tanh
+        return viscous * qd4
+    return viscous * qd4 + coulomb * math.tanh(qd4 / velocity)
+
+
+@njit(**_INNER)
+def finish(x, b_norm, residual, iterations, rot, qd, model, counters, history, forces, stats,
+           info):
     """
     Check the residual, keep x, compute and bound the actuator forces.
 
     Check the true residual, keep x as a warm start, the actuator forces f_4jz =
-    f_4j·Z_4j (paper Eq. 27) and their plausibility bound; returns a status.
+    f_4j·Z_4j (paper Eq. 27) plus the legs' friction at q̇4 of the motion (qd, (6, 6)),
+    and the plausibility bound on that total; returns a status.  Every path of a setpoint
+    ends here: the one place the friction is added; x stays the rigid body's.
     """
+    rtol, max_force = model.settings[0], model.settings[1]
+    viscous, coulomb = model.leg_viscous_friction, model.leg_coulomb_friction
+    velocity = model.leg_coulomb_velocity
     stats[STAT_ITERATIONS], stats[STAT_RESIDUAL] = iterations, residual
     if not residual <= rtol:
         counters[HISTORY] = 0
@@ -605,7 +633,9 @@ def finish(x, b_norm, residual, iterations, rot, rtol, max_force, counters, hist
     for j in range(N_LEGS):
         forces[j] = (x[force_column(ACTUATOR_BLOCK, j, 0)] * rot[j, ACTUATED_JOINT, 0, 2]
                      + x[force_column(ACTUATOR_BLOCK, j, 1)] * rot[j, ACTUATED_JOINT, 1, 2]
-                     + x[force_column(ACTUATOR_BLOCK, j, 2)] * rot[j, ACTUATED_JOINT, 2, 2])
+                     + x[force_column(ACTUATOR_BLOCK, j, 2)] * rot[j, ACTUATED_JOINT, 2, 2]
+                     + leg_friction(viscous[j], coulomb[j], velocity[j],
+                                    qd[j, ACTUATED_JOINT]))
     for j in range(N_LEGS):
         if not abs(forces[j]) <= max_force:
             info[0], info[1] = j, forces[j]
@@ -706,7 +736,7 @@ def setpoint(inputs, orientation_kind, model, stream, out, motion, stats, info):
     position, twist = inputs[POSITION:POSITION_STOP], inputs[TWIST:TWIST_STOP]
     accel = inputs[ACCELERATION:ACCELERATION_STOP]
     wrench, gravity = inputs[WRENCH:WRENCH_STOP], inputs[GRAVITY:GRAVITY_STOP]
-    (q, _, _, rot, org, body_twist, body_twist_rate, com, com_acceleration,
+    (q, qd, _, rot, org, body_twist, body_twist_rate, com, com_acceleration,
      _) = motion
     forces, x = out[OUT_FORCES:OUT_X], out[OUT_X:]
     q_flat = out[MOTION_Q:MOTION_Q_STOP]                        # q of the motion, flat
@@ -725,14 +755,15 @@ def setpoint(inputs, orientation_kind, model, stream, out, motion, stats, info):
     counters[HAVE_INVERSE] = 1
     assemble(rot, org, src, sign, data)
     right_hand_side(position, rotation, twist, accel, wrench, gravity, model.mass,
-                    model.inertia, model.platform, rot, org, body_twist, body_twist_rate, com,
+                    model.inertia, model.platform_mass, model.platform_com,
+                    model.platform_inertia, rot, org, body_twist, body_twist_rate, com,
                     com_acceleration, exact, rhs)
     b_norm = math.sqrt(np.dot(rhs, rhs))
-    rtol, max_force = settings[0], settings[1]
+    rtol = settings[0]
     if b_norm == 0.0:
         x[:] = 0.0
-        return finish(x, b_norm, 0.0, 0, rot, rtol, max_force, counters, history, forces,
-                      stats, info)
+        return finish(x, b_norm, 0.0, 0, rot, qd, model, counters, history, forces, stats,
+                      info)
     if not math.isfinite(b_norm):
         return OVERFLOW
     if solver == DIRECT:
@@ -754,8 +785,8 @@ def setpoint(inputs, orientation_kind, model, stream, out, motion, stats, info):
     if status != OK:
         counters[HISTORY] = 0
         return status
-    return finish(x, b_norm, residual, iterations, rot, rtol, max_force, counters, history,
-                  forces, stats, info)
+    return finish(x, b_norm, residual, iterations, rot, qd, model, counters, history, forces,
+                  stats, info)
 
 
 #: The argument types of the entry kernels: a table of rows, a vector, the states' fields.
@@ -807,10 +838,11 @@ def solve_rows(inputs, orientation_kind, model_fields, stream_fields, start, sto
 def complete_setpoint(model_fields, stream_fields, out, stats, info):
     """``finish`` for the ``direct`` solver, after scipy's sparse LU put x into out."""
     model, stream = model_arrays(model_fields), stream_state(stream_fields)
-    rot = motion_views(out)[3]
+    motion = motion_views(out)
+    qd, rot = motion[1], motion[3]
     forces, x = out[OUT_FORCES:OUT_X], out[OUT_X:]
-    rhs, settings = stream.rhs, model.settings
+    rhs = stream.rhs
     b_norm = math.sqrt(np.dot(rhs, rhs))
     residual = relative_residual(model.indptr, model.indices, stream.data, x, rhs, b_norm)
-    return finish(x, b_norm, residual, 1, rot, settings[0], settings[1], stream.counters,
-                  stream.history, forces, stats, info)
+    return finish(x, b_norm, residual, 1, rot, qd, model, stream.counters, stream.history,
+                  forces, stats, info)

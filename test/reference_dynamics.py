@@ -16,8 +16,16 @@ package ``rrrp_dynamics`` and uses a different formulation:
   virtual body velocities and virtual actuator rates are finite differences of the IK
   as well.  Solve the resulting 6x6 linear system for the actuator forces.
 
-All joints are ideal; L3 spins with joint 3, L4 moves with F_4j (same axes as F_3j),
-so this is the spec's **exact** formulation (equal to the "paper" one when L3 I_zz = 0).
+All joints are ideal but the actuator joints' friction (below); L3 spins with joint 3, L4
+moves with F_4j (same axes as F_3j), so this is the spec's **exact** formulation (equal to
+the "paper" one when L3 I_zz = 0).
+
+A link's 'inertia' is [Ixx, Iyy, Izz] (principal, axes of the link's frame) or the six
+elements [Ixx, Iyy, Izz, Ixy, Ixz, Iyz] of the full symmetric matrix about the CoM in the
+link's frame (Ixy = -integral of x y dm, as URDF's ixy).  The optional parameters
+'leg_viscous_friction' F_v (N s/m), 'leg_coulomb_friction' F_c (N) and
+'leg_coulomb_velocity' v_c (m/s) (each a number or six) add the friction the actuator must
+overcome, F_v q4' + F_c tanh(q4'/v_c) at the finite-difference rate q4', to its force.
 Run ``python reference_dynamics.py`` for the self-checks.
 """
 import copy
@@ -280,11 +288,49 @@ def body_motions(params, p, R, v, w, a, alpha, h, q_center):
             'qd': d1(qs), 'qdd': d2(qs), 'R': R0}
 
 
+def inertia_tensor(elements):
+    """
+    Return the 3x3 inertia matrix of a link's 'inertia' (3 principal moments or 6 elements).
+
+    Written as the sum of the diagonal and the symmetric off-diagonal parts, each from its
+    own unit matrices (the package builds it by index).
+    """
+    e = np.zeros(6)
+    e[:len(elements)] = np.asarray(elements, float)
+    if len(elements) not in (3, 6):
+        raise ValueError('inertia: 3 or 6 elements')
+    unit = np.eye(3)
+    diagonal = sum(e[k] * np.outer(unit[k], unit[k]) for k in range(3))
+    products = sum(e[3 + n] * (np.outer(unit[a], unit[b]) + np.outer(unit[b], unit[a]))
+                   for n, (a, b) in enumerate(((0, 1), (0, 2), (1, 2))))
+    return diagonal + products
+
+
 def _body_inertial_data(params):
-    """Masses (31,) and principal moments (31,3) in body order BODY_NAMES."""
+    """Masses (31,) and inertia matrices about the CoM in the body frames (31,3,3)."""
     m = np.array([params['links'][n]['mass'] for _, n in BODY_NAMES], float)
-    Ip = np.array([params['links'][n]['inertia'] for _, n in BODY_NAMES], float)
-    return m, Ip
+    I_body = np.array([inertia_tensor(params['links'][n]['inertia']) for _, n in BODY_NAMES])
+    return m, I_body
+
+
+def _per_leg(params, key, default):
+    return np.broadcast_to(np.asarray(params.get(key, default), float), (6,))
+
+
+def _tanh(x):
+    """Return tanh(x) from exp: sign(x) (1 - e^(-2|x|)) / (1 + e^(-2|x|)) (no overflow)."""
+    x = np.asarray(x, float)
+    decay = np.exp(-2.0 * np.abs(x))
+    return np.sign(x) * (1.0 - decay) / (1.0 + decay)
+
+
+def leg_friction_forces(params, qd4):
+    """Friction the actuators overcome at the joint rates qd4 (6,): F_v q4' + F_c tanh(q4'/v_c)."""
+    viscous = _per_leg(params, 'leg_viscous_friction', 0.0)
+    coulomb = _per_leg(params, 'leg_coulomb_friction', 0.0)
+    velocity = _per_leg(params, 'leg_coulomb_velocity', 1e-3)
+    return np.array([viscous[j] * qd4[j] + coulomb[j] * _tanh(qd4[j] / velocity[j])
+                     for j in range(6)])
 
 
 # ----------------------------------------------------------------------------------
@@ -303,7 +349,8 @@ def reference_actuator_forces(params, p, R, v, w, a, alpha, wrench_on_platform=N
     Virtual power, for 6 unit virtual platform twists dxi_k = (dv_k, dw_k):
       sum_j f_j dq4_j(k) = sum_bodies [ m (a_C - g).dv_C(k) + (I w' + w x I w).dw(k) ]
                            - (F_app.dv_k + M_app.dw_k)
-    I = R_b diag(I_xx, I_yy, I_zz) R_b^T is the inertia about the CoM in B.  Real motion
+    I = R_b I_body R_b^T is the inertia about the CoM in B.  The actuators overcome the
+    legs' friction as well: f = f_virtual_power + leg_friction_forces(q4').  Real motion
     (a_C, w, w') from body_motions on the path with step h = step / s, s the motion's own
     rate scale (so the path excursion is ~3*step in relative terms); virtual motion
     (dv_C, dw, dq4) from body_motions on the straight path of each unit twist with step
@@ -313,7 +360,7 @@ def reference_actuator_forces(params, p, R, v, w, a, alpha, wrench_on_platform=N
     g = np.asarray(gravity, float)
     W = np.zeros(6) if wrench_on_platform is None else np.asarray(wrench_on_platform, float)
     q0 = reference_ik(params, p, R, q_guess)
-    m, Ip = _body_inertial_data(params)
+    m, I_body = _body_inertial_data(params)
 
     # --- real motion: time step from the motion's own rate scale s [1/s]
     ell = params['r_p']                                       # characteristic length
@@ -325,7 +372,7 @@ def reference_actuator_forces(params, p, R, v, w, a, alpha, wrench_on_platform=N
     F_in = m[:, None] * (mo['a_C'] - g)
     M_in = np.zeros_like(F_in)
     for b in range(len(m)):
-        I_B = mo['R'][b] @ np.diag(Ip[b]) @ mo['R'][b].T
+        I_B = mo['R'][b] @ I_body[b] @ mo['R'][b].T
         M_in[b] = I_B @ mo['omega_dot'][b] + np.cross(mo['omega'][b], I_B @ mo['omega'][b])
 
     # --- virtual power for the 6 unit twists
@@ -337,9 +384,10 @@ def reference_actuator_forces(params, p, R, v, w, a, alpha, wrench_on_platform=N
         A[k] = vm['qd'][:, 3]                                 # dq4_j(k): actuator rates
         rhs[k] = (np.sum(F_in * vm['v_C']) + np.sum(M_in * vm['omega'])
                   - (W[:3] @ xi[:3] + W[3:] @ xi[3:]))
-    f = np.linalg.solve(A, rhs)
+    friction = leg_friction_forces(params, mo['qd'][:, 3])
+    f = np.linalg.solve(A, rhs) + friction
     if return_details:
-        return f, {'q': q0, 'motion': mo, 'A': A, 'rhs': rhs, 'h': h}
+        return f, {'q': q0, 'motion': mo, 'A': A, 'rhs': rhs, 'h': h, 'friction': friction}
     return f
 
 
@@ -394,7 +442,7 @@ def stewart_closed_form(params, p, R, v, w, a, alpha, wrench_on_platform, gravit
     """
     mp = params['links']['MP']
     m, rc = mp['mass'], R @ np.asarray(mp['com'], float)
-    inertia = R @ np.diag(mp['inertia']) @ R.T
+    inertia = R @ inertia_tensor(mp['inertia']) @ R.T
     aC = a + np.cross(alpha, rc) + np.cross(w, np.cross(w, rc))
     W = np.asarray(wrench_on_platform, float)
     Fi = m * (aC - np.asarray(gravity, float))

@@ -11,7 +11,7 @@ import reference_dynamics as ref
 from rrrp_dynamics import newton_euler
 from rrrp_dynamics.dynamics import InverseDynamics, JOINT_NUMBERS
 from rrrp_dynamics.errors import InputError, KinematicsError, SolverError
-from rrrp_dynamics.model import default_model_dict, model_from_dict
+from rrrp_dynamics.model import default_model_dict, leg_friction, model_from_dict
 from rrrp_dynamics.rotation import rpy_to_matrix
 from rrrp_dynamics.trajectory import (paper_condition, paper_state, PAPER_TIMES,
                                       SinusoidalMotion)
@@ -90,10 +90,16 @@ def test_unseen_smooth_motions_against_the_virtual_power_reference(seed, gravity
 
 
 def _power_terms(dyn, result, state, wrench, gravity):
-    """(power of actuators + gravity + applied wrench, rate of kinetic energy) of every body."""
+    """
+    Return (power into the bodies, rate of kinetic energy) of every body.
+
+    The power of the actuators less that lost in the legs' friction, of gravity and of the
+    applied wrench.  The friction power is the one Python formula's (model.leg_friction).
+    """
     motion = result.motion
     model = dyn.model
-    supplied = float(np.sum(result.actuator_forces * motion.qd[:, 3]))
+    qd4 = motion.qd[:, 3]
+    supplied = float(np.sum((result.actuator_forces - leg_friction(model, qd4)) * qd4))
     kinetic_rate = 0.0
     for i, name in enumerate(('L1', 'L2', 'L3', 'L4', 'L5')):
         link = model.links[name]
@@ -114,21 +120,120 @@ def _power_terms(dyn, result, state, wrench, gravity):
     return supplied, kinetic_rate
 
 
+def random_tensor(rng, scale, slender=False):
+    """
+    Return a random rigid body's inertia matrix: R diag(principal) Rᵀ, R a random rotation.
+
+    Principal moments of the size ``scale``, obeying the triangle inequality; ``slender``:
+    diag(a, a, 0), a thin rod along z (no moment about z, ω × Iω without a z component).
+    """
+    if slender:
+        return np.diag([scale * rng.uniform(0.5, 1.0)] * 2 + [0.0])
+    rotation = np.linalg.qr(rng.normal(size=(3, 3)))[0]
+    a, b = rng.uniform(0.4, 1.0, 2) * scale
+    principal = [a, b, rng.uniform(abs(a - b), a + b)]
+    return rotation @ np.diag(principal) @ rotation.T
+
+
+def elements(matrix):
+    """[Ixx, Iyy, Izz, Ixy, Ixz, Iyz] of a matrix (the model file's order)."""
+    return [float(matrix[i, j]) for i, j in ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))]
+
+
+FRICTION = {'leg_viscous_friction': [10.0, 25.0, 0.0, 40.0, 5.0, 60.0],
+            'leg_coulomb_friction': [2.0, 0.0, 3.5, 1.0, 4.0, 0.5],
+            'leg_coulomb_velocity': [0.005, 0.001, 0.002, 0.01, 0.003, 0.004]}
+
+
+def random_full_model(seed, friction=None, paper=False):
+    """
+    Return (model, the reference's parameters) with a random full tensor on every body.
+
+    ``paper``: L3 a thin rod diag(a, a, 0) with its centre of mass on its axis, where the
+    paper formulation (no axial moment balance of L3) is exact: L3's moment then has no
+    component along its axis.
+    ``friction``: the actuator section's leg friction keys.
+    """
+    rng = np.random.default_rng(seed)
+    data, params = default_model_dict(), ref.spec_parameters()
+    for name, link in data['links'].items():
+        matrix = random_tensor(rng, np.mean(link['inertia']), slender=paper and name == 'L3')
+        link['inertia'] = params['links'][name]['inertia'] = elements(matrix)
+        shift = rng.uniform(-0.01, 0.01, 3) * ([0, 0, 1] if paper and name == 'L3' else 1)
+        link['com'] = params['links'][name]['com'] = [
+            float(x) for x in np.asarray(link['com']) + shift]
+    data['actuator'].update(friction or {})
+    params.update(friction or {})
+    return model_from_dict(data, f'random {seed}'), params
+
+
+@pytest.mark.parametrize('formulation', ['exact', 'paper'])
+@pytest.mark.parametrize('seed', [61, 62])
+def test_full_tensors_against_the_virtual_power_reference(seed, formulation):
+    """
+    A random full tensor (and centre of mass) on every body, with the leg friction.
+
+    For the paper formulation L3 is a thin rod (random_full_model), the others full.
+    """
+    model, params = random_full_model(seed, FRICTION, paper=formulation == 'paper')
+    assert all(np.count_nonzero(link.inertia - np.diag(np.diagonal(link.inertia)))
+               for name, link in model.links.items() if formulation == 'exact' or name != 'L3')
+    rng = np.random.default_rng(seed + 100)
+    motion = SinusoidalMotion.random(rng, frequency_range=(1.0, 3.0))
+    wrench = rng.uniform(-20, 20, 6) * [1, 1, 1, 0.1, 0.1, 0.1]
+    gravity = np.array([0.5, -0.3, -9.8])
+    for solver in ('gmres', 'direct'):
+        dyn = InverseDynamics(model, formulation=formulation, solver=solver, gravity=gravity)
+        for t in (0.4, 1.9):
+            state = motion.state(t)
+            result = dyn.solve(state.position, state.rotation, state.twist, state.accel,
+                               wrench)
+            assert_forces_close(result.actuator_forces,
+                                reference_forces(state, wrench, gravity, params), 1e-8)
+
+
+def test_full_tensors_change_the_forces_as_the_reference_does():
+    """The off-diagonal elements matter: the diagonal alone is off by far more."""
+    model, params = random_full_model(63)
+    diagonal = ref.copy.deepcopy(params)
+    for link in diagonal['links'].values():
+        link['inertia'] = link['inertia'][:3]
+    state = SinusoidalMotion.random(np.random.default_rng(5), frequency_range=(2.0, 3.0)
+                                    ).state(0.7)
+    gravity = np.array([0.0, 0.0, -9.8])
+    forces = InverseDynamics(model).solve(state.position, state.rotation, state.twist,
+                                          state.accel).actuator_forces
+    full = reference_forces(state, ZERO, gravity, params)
+    assert_forces_close(forces, full, 1e-8)
+    assert np.max(np.abs(full - reference_forces(state, ZERO, gravity, diagonal))) > 1e3 * (
+        1e-8 * np.max(np.abs(full)) + 1e-9)
+
+
 @pytest.mark.parametrize('solver', ['gmres', 'direct', 'block'])
 @pytest.mark.parametrize('seed', [21, 22, 23])
-def test_power_balance(seed, solver):
-    """Ideal joints do no work: actuator + gravity + external power = dT/dt (exact model)."""
+@pytest.mark.parametrize('full', [False, True], ids=['paper model', 'full tensors, friction'])
+def test_power_balance(seed, solver, full):
+    """
+    Ideal joints do no work: actuator + gravity + external power = dT/dt (exact model).
+
+    With full tensors and the leg friction, the actuators' power less the friction's.
+    """
     rng = np.random.default_rng(seed)
     motion = SinusoidalMotion.random(rng, frequency_range=(1.0, 3.0))
     wrench = rng.uniform(-20, 20, 6) * [1, 1, 1, 0.1, 0.1, 0.1]
     gravity = np.array([0.5, -0.3, -9.8])
-    dyn = InverseDynamics(gravity=gravity, solver=solver)
+    model = random_full_model(seed, FRICTION)[0] if full else None
+    dyn = InverseDynamics(model, gravity=gravity, solver=solver)
     for t in rng.uniform(0, 3, 4):
         state = motion.state(t)
         result = dyn.solve(state.position, state.rotation, state.twist, state.accel, wrench)
         supplied, kinetic_rate = _power_terms(dyn, result, state, wrench, gravity)
         scale = np.sum(np.abs(result.actuator_forces * result.motion.qd[:, 3])) + abs(kinetic_rate)
         assert abs(supplied - kinetic_rate) <= 1e-10 * scale, (supplied, kinetic_rate)
+        if full:      # the friction's power is there: without it the balance fails
+            lost = float(np.sum(leg_friction(dyn.model, result.motion.qd[:, 3])
+                                * result.motion.qd[:, 3]))
+            assert lost > 1e4 * 1e-10 * scale
 
 
 def test_power_balance_fails_for_the_paper_formulation():
@@ -470,3 +575,137 @@ def test_gmres_on_a_1khz_stream_needs_about_one_iteration(formulation):
                                     state.accel).solver_iterations)
     assert np.mean(iterations[3:]) < 1.3, np.bincount(iterations)
     assert dyn.preconditioner_factorisations <= 20, dyn.preconditioner_factorisations
+
+
+# ----- the legs' friction at the actuator joints (issue 20) --------------------------------
+@njit
+def _kernel_friction(viscous, coulomb, velocity, qd4, out):
+    """Call the kernels' twin of model.leg_friction on every element of qd4."""
+    for k in range(len(qd4)):
+        out[k] = newton_euler.leg_friction(viscous, coulomb, velocity, qd4[k])
+
+
+def test_the_kernels_friction_is_the_python_formula():
+    """newton_euler.leg_friction equals model.leg_friction (one formula, two twins)."""
+    import dataclasses
+    qd4 = np.concatenate([np.linspace(-0.5, 0.5, 201), [0.0, 1e-9, -1e-9, 30.0, -30.0]])
+    for viscous, coulomb, velocity in ((12.5, 3.0, 0.004), (0.0, 2.0, 1e-3), (7.0, 0.0, 1.0)):
+        model = dataclasses.replace(model_with(lambda d: None), leg_viscous_friction=viscous,
+                                    leg_coulomb_friction=coulomb, leg_coulomb_velocity=velocity)
+        out = np.empty(len(qd4))
+        _kernel_friction(viscous, coulomb, velocity, qd4, out)
+        expected = leg_friction(model, np.tile(qd4[:, None], (1, 6)))[:, 0]
+        np.testing.assert_allclose(out, expected, rtol=1e-15, atol=1e-300)
+        # By hand at q̇4 = v_c: F_v·v_c + F_c·tanh(1).
+        _kernel_friction(viscous, coulomb, velocity, np.array([velocity]), out[:1])
+        assert abs(out[0] - (viscous * velocity + coulomb * 0.7615941559557649)) <= 1e-15 * (
+            viscous * velocity + coulomb)
+
+
+def _without_friction(model):
+    import dataclasses
+    return dataclasses.replace(model, leg_viscous_friction=0.0, leg_coulomb_friction=0.0)
+
+
+@pytest.mark.parametrize('solver', ['gmres', 'direct', 'block'])
+def test_friction_adds_the_formula_to_the_forces_not_to_the_joint_wrenches(solver):
+    """Forces with friction − forces without = F_v·q̇4 + F_c·tanh(q̇4/v_c); x unchanged."""
+    model = random_full_model(64, FRICTION)[0]
+    rigid = _without_friction(model)
+    assert np.any(model.leg_coulomb_friction) and not np.any(rigid.leg_coulomb_friction)
+    motion = SinusoidalMotion.random(np.random.default_rng(65), frequency_range=(1.0, 3.0))
+    wrench = np.array([5.0, -3.0, 2.0, 0.2, -0.1, 0.3])
+    with_friction = InverseDynamics(model, solver=solver)
+    without = InverseDynamics(rigid, solver='direct')
+    for t in np.linspace(0.1, 2.9, 6):
+        state = motion.state(t)
+        a = with_friction.solve(state.position, state.rotation, state.twist, state.accel, wrench)
+        b = without.solve(state.position, state.rotation, state.twist, state.accel, wrench)
+        friction = leg_friction(model, b.motion.qd[:, 3])
+        assert np.min(np.abs(friction)) > 1e-3                   # every leg: real friction
+        np.testing.assert_allclose(a.actuator_forces - b.actuator_forces, friction,
+                                   rtol=0, atol=1e-9)
+        np.testing.assert_allclose(a.joint_wrenches, b.joint_wrenches, rtol=0,
+                                   atol=1e-9 * np.max(np.abs(b.joint_wrenches)))
+        joint4 = JOINT_NUMBERS.index(4)          # the screw's feed force: the rigid one
+        np.testing.assert_allclose(a.joint_wrenches[:, joint4, 2], b.actuator_forces,
+                                   rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize('solver', ['gmres', 'block', 'direct'])
+def test_a_batch_carries_the_friction(solver):
+    """solve_batch in threads (several chunks) equals solve, friction included."""
+    model = random_full_model(66, FRICTION)[0]
+    motion = SinusoidalMotion.random(np.random.default_rng(67), frequency_range=(1.0, 3.0))
+    count = 600 if solver != 'direct' else 12
+    states = [motion.state(t) for t in np.linspace(0, 3, count)]
+    wrench = np.array([1.0, 2.0, -4.0, 0.1, 0.0, -0.2])
+    batch = InverseDynamics(model, solver=solver).solve_batch(*_stack(states, wrench),
+                                                              threads=2)
+    rigid = InverseDynamics(_without_friction(model), solver='direct')
+    for k in range(0, count, max(1, count // 12)):
+        s = states[k]
+        expected = rigid.solve(s.position, s.rotation, s.twist, s.accel, wrench)
+        np.testing.assert_allclose(batch.actuator_forces[k] - expected.actuator_forces,
+                                   leg_friction(model, expected.motion.qd[:, 3]),
+                                   rtol=0, atol=1e-9)
+
+
+def test_the_force_bound_applies_to_the_total_force():
+    """max_actuator_force bounds rigid + friction: between the two, refused with friction."""
+    model = model_with(lambda d: d['actuator'].update(leg_viscous_friction=400.0))
+    state = SinusoidalMotion.random(np.random.default_rng(68), frequency_range=(2.0, 3.0)
+                                    ).state(0.9)
+    args = (state.position, state.rotation, state.twist, state.accel)
+    rigid = InverseDynamics(_without_friction(model)).solve(*args)
+    total = InverseDynamics(model).solve(*args).actuator_forces
+    bound = 0.5 * (np.max(np.abs(rigid.actuator_forces)) + np.max(np.abs(total)))
+    assert np.max(np.abs(rigid.actuator_forces)) < bound < np.max(np.abs(total))
+    InverseDynamics(_without_friction(model), max_actuator_force=bound).solve(*args)
+    with pytest.raises(SolverError) as caught:
+        InverseDynamics(model, max_actuator_force=bound).solve(*args)
+    leg = int(np.argmax(np.abs(total) > bound))
+    assert caught.value.reason == 'force_limit'
+    assert f'leg {leg + 1}: actuator force {total[leg]:.6g} N' in str(caught.value)
+
+
+def test_the_drive_is_given_the_total_force():
+    """The drive law's input is the actuator force with the friction, in solve and batch."""
+    from rrrp_dynamics.drive import motor_outputs
+    from test_model import DRIVE
+    model = model_with(lambda d: d['actuator'].update(
+        drive=dict(DRIVE), leg_viscous_friction=30.0, leg_coulomb_friction=2.0))
+    motion = SinusoidalMotion.random(np.random.default_rng(69), frequency_range=(1.0, 3.0))
+    states = [motion.state(t) for t in (0.3, 1.2, 2.4)]
+    batch = InverseDynamics(model).solve_batch(*_stack(states, ZERO))
+    rigid = InverseDynamics(_without_friction(model))
+    for k, s in enumerate(states):
+        result = InverseDynamics(model).solve(s.position, s.rotation, s.twist, s.accel)
+        expected = rigid.solve(s.position, s.rotation, s.twist, s.accel)
+        motion_k = expected.motion
+        total = expected.actuator_forces + leg_friction(model, motion_k.qd[:, 3])
+        want = motor_outputs(model.drive, total, motion_k.q[:, 3], motion_k.qd[:, 3],
+                             motion_k.qdd[:, 3])
+        for got in (result.motor, batch.motor):
+            torque = got.torque if got is result.motor else got.torque[k]
+            np.testing.assert_allclose(torque, want.torque, rtol=0, atol=1e-10)
+        assert np.min(np.abs(want.torque - expected.motor.torque)) > 1e-4
+
+
+def test_offline_replay_carries_the_friction(tmp_path):
+    """The node's path without ROS (SetpointStream, the encoder) gives the total force."""
+    pytest.importorskip('rosbags')
+    from rrrp_dynamics import cli, replay, rosbag_io
+    from rrrp_dynamics.rotation import matrix_to_quaternion
+    assert cli.main(['make-bag', '--condition', '3', '--out', str(tmp_path / 'in')]) == 0
+    model = random_full_model(70, FRICTION)[0]
+    replay.replay_offline(tmp_path / 'in', tmp_path / 'out', InverseDynamics(model))
+    forces = rosbag_io.read_forces(tmp_path / 'out')
+    rigid = InverseDynamics(_without_friction(model), solver='direct')
+    assert len(forces) == len(PAPER_TIMES)
+    for t, state, gravity, wrench in paper_condition(3):
+        expected = rigid.solve(state.position, matrix_to_quaternion(state.rotation),
+                               state.twist, state.accel, wrench, gravity)
+        np.testing.assert_allclose(forces[rosbag_io.stamp_of_time(t)] - expected.actuator_forces,
+                                   leg_friction(model, expected.motion.qd[:, 3]),
+                                   rtol=0, atol=1e-9)
