@@ -18,6 +18,14 @@ origin is (a_i, 0, 0) with roll α_i in its parent's frame and whose axis is its
   inertia, expressed in the tip's frame) and the platform body the rest, so that the
   welded bodies together are exactly the model's platform (doc/twin.md: why).
 
+Every body carries the model's full inertia matrix (URDF ``ixy``, ``ixz``, ``iyz``; MJCF
+``fullinertia``, or ``diaginertia`` where the matrix is diagonal).  The legs' friction at
+joint 4 (``actuator.leg_*``, model.leg_friction) is in the MJCF on each leg's joint 4: the
+viscous F_v as ``damping`` (N·s/m), exact; the Coulomb F_c as ``frictionloss`` (N), which is
+MuJoCo's dry friction (a constraint that holds the joint up to F_c, a sign law with
+stiction), not the model's smooth F_c·tanh(q̇4/v_c): the two agree for |q̇4| ≫ v_c and
+differ near rest (``joint4_friction``).  A URDF has no place for friction.
+
 Tool (no ROS): imports ``model``, ``rotation`` and ``contract`` (the frame ids and the joint
 names of ``joint_states``); numpy only, no MuJoCo needed to write them.
 """
@@ -190,6 +198,22 @@ def _urdf_link(robot, name, inertia, visual):
 
 
 # ----- MJCF --------------------------------------------------------------------------------
+def joint4_friction(model: Model, leg: int, drive: bool = False) -> dict:
+    """
+    Return the MJCF attributes of leg ``leg``'s (1..6) joint 4: its friction, and the drive.
+
+    The leg friction's F_v as ``damping`` (exact) and F_c as ``frictionloss`` (MuJoCo's dry
+    friction, not F_c·tanh(q̇4/v_c): module docstring), each only where it is not 0; with
+    ``drive`` added to the drive's terms (``drive_terms``: armature, damping, frictionloss).
+    """
+    values = _drive_values(model) if drive else {}
+    for key, value in (('damping', model.leg_viscous_friction[leg - 1]),
+                       ('frictionloss', model.leg_coulomb_friction[leg - 1])):
+        if value:
+            values[key] = values.get(key, 0.0) + float(value)
+    return {key: _number(value) for key, value in values.items()}
+
+
 def drive_terms(model: Model) -> dict:
     """
     Return the MJCF attributes of joint 4 that hold the model's drive, in leg units.
@@ -200,13 +224,16 @@ def drive_terms(model: Model) -> dict:
     smooth τ_c·tanh(ω_m/ω_c); the efficiency η has no counterpart (the twin's screw is
     lossless).  The actuator stays a force on the leg: k·τ_m is what to apply.
     """
+    return {key: _number(value) for key, value in _drive_values(model).items()}
+
+
+def _drive_values(model: Model) -> dict:
     drive = model.drive
     if drive is None:
         raise ValueError(f'the model {model.source} has no actuator.drive section')
     k = drive.ratio
-    return {'armature': _number(drive.rotor_inertia * k * k),
-            'damping': _number(drive.viscous_friction * k * k),
-            'frictionloss': _number(drive.coulomb_friction * k)}
+    return {'armature': drive.rotor_inertia * k * k, 'damping': drive.viscous_friction * k * k,
+            'frictionloss': drive.coulomb_friction * k}
 
 
 def mjcf(model: Model, *, tip_share: float = TIP_SHARE, weld_solref=WELD_SOLREF,
@@ -218,7 +245,8 @@ def mjcf(model: Model, *, tip_share: float = TIP_SHARE, weld_solref=WELD_SOLREF,
 
     tip_share: share of the platform's inertia each leg's tip carries (0 ≤ share < 1/6);
     weld_solref, weld_solimp: the welds' softness; gravity: default the model's; drive:
-    the model's drive on joint 4 (``drive_terms``).
+    the model's drive on joint 4 (``drive_terms``; the legs' friction is there always,
+    ``joint4_friction``).
     """
     if not 0.0 <= tip_share < 1.0 / N_LEGS:
         raise ValueError(f'tip_share must be in [0, 1/6), got {tip_share!r}')
@@ -261,7 +289,7 @@ def mjcf(model: Model, *, tip_share: float = TIP_SHARE, weld_solref=WELD_SOLREF,
             if joint == ACTUATED_JOINT:
                 ElementTree.SubElement(body, 'joint', name=joint_name(leg, joint), type='slide',
                                        axis='0 0 1', range=_text(model.stroke),
-                                       **(drive_terms(model) if drive else {}))
+                                       **joint4_friction(model, leg, drive))
             else:
                 ElementTree.SubElement(body, 'joint', name=joint_name(leg, joint), type='hinge',
                                        axis='0 0 1')

@@ -36,14 +36,31 @@ FIDELITY = 1e-3
 STATES = 200
 
 
+def full_tensor(principal, angles):
+    """Return the six elements of R diag(principal) Rᵀ, R = Rz(a)·Ry(b)·Rx(c)."""
+    from rrrp_dynamics.rotation import rpy_to_matrix
+    rotation = rpy_to_matrix(*reversed(angles))
+    m = rotation @ np.diag(principal) @ rotation.T
+    return [float(m[i, j]) for i, j in ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))]
+
+
 def other_model():
-    """Return a heavier platform on other geometry (a model file of another machine)."""
+    """
+    Return a heavier platform on other geometry (a model file of another machine).
+
+    Every body with a full inertia tensor (its principal axes turned off the link's
+    frame) and the legs with viscous friction (the MJCF's joint 4 damping).
+    """
     data = default_model_dict()
     data['geometry'].update(platform_radius=0.1, base_radius=0.18, base_pair_angle=80.0,
                             platform_pair_angle=30.0, home_height=0.31)
     data['joints']['stroke'] = [0.2, 0.32]
     data['links']['MP'] = {'mass': 9.0, 'com': [0.004, -0.003, -0.02],
-                           'inertia': [6e-2, 7e-2, 1.1e-1]}
+                           'inertia': full_tensor([6e-2, 7e-2, 1.1e-1], (0.3, -0.2, 0.5))}
+    for k, name in enumerate(describe.LEG_LINKS):
+        link = data['links'][name]
+        link['inertia'] = full_tensor(link['inertia'], (0.2 + 0.1 * k, 0.4, -0.3 * k))
+    data['actuator']['leg_viscous_friction'] = [20.0, 35.0, 50.0, 10.0, 0.0, 80.0]
     return model_from_dict(data, '<heavier platform, other geometry>')
 
 
@@ -128,7 +145,16 @@ def test_mjcf_bodies_carry_the_models_inertia():
     for leg in range(1, 7):
         for i, name in enumerate(describe.LEG_LINKS, start=1):
             body = mj.body(describe.link_name(leg, i)).id
-            assert mj.body_mass[body] == pytest.approx(model.link(name).mass, rel=1e-12)
+            link = model.link(name)
+            assert mj.body_mass[body] == pytest.approx(link.mass, rel=1e-12)
+            # MuJoCo's principal moments and axes (body_iquat) give the full tensor again.
+            axes = np.zeros(9)
+            mujoco.mju_quat2Mat(axes, mj.body_iquat[body])
+            axes = axes.reshape(3, 3)
+            tensor = axes @ np.diag(mj.body_inertia[body]) @ axes.T
+            assert np.count_nonzero(link.inertia - np.diag(np.diagonal(link.inertia)))
+            assert np.abs(tensor - link.inertia).max() <= 1e-12 * np.abs(link.inertia).max()
+            assert np.abs(mj.body_ipos[body] - link.com).max() <= 1e-15
     # The platform and the six tips, welded: together the model's platform, about O_P in P.
     position, rotation = plant.pose()
     bodies = [mj.body('platform').id] + [mj.body(describe.link_name(j, 6)).id
@@ -195,6 +221,25 @@ def test_twin_accelerates_as_the_core_says(which):
         assert violation <= 1e-9
         assert linear <= FIDELITY, linear
         assert angular <= FIDELITY, angular
+
+
+def test_mjcf_joint4_carries_the_leg_friction():
+    """F_v as damping, F_c as frictionloss on each leg's joint 4, added to the drive's."""
+    data = yaml.safe_load((CONFIG / 'example_drive_6rrrprr.yaml').read_text(encoding='utf-8'))
+    viscous, coulomb = [20.0, 35.0, 50.0, 10.0, 0.0, 80.0], [1.0, 0.0, 2.0, 3.0, 4.0, 5.0]
+    data['actuator'].update(leg_viscous_friction=viscous, leg_coulomb_friction=coulomb)
+    model = model_from_dict(data, 'friction')
+    k = model.drive.ratio
+    for drive in (False, True):
+        mj = mujoco.MjModel.from_xml_string(describe.mjcf(model, drive=drive))
+        for leg in range(1, 7):
+            joint = mj.joint(describe.joint_name(leg, 4))
+            own = (model.drive.viscous_friction * k * k, model.drive.coulomb_friction * k)
+            base = own if drive else (0.0, 0.0)
+            assert joint.damping[0] == pytest.approx(viscous[leg - 1] + base[0], rel=1e-12)
+            assert joint.frictionloss[0] == pytest.approx(coulomb[leg - 1] + base[1],
+                                                          rel=1e-12)
+    assert 'frictionloss' not in describe.mjcf(default_model())      # none: none written
 
 
 def test_twin_with_the_drive_accelerates_as_the_drive_law_says():
