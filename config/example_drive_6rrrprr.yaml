@@ -19,6 +19,11 @@ joints:
 
 actuator:
   max_force: 1000.0               # plausibility bound on |f_4jz| (N): larger results are rejected
+  # Optional, each one number or a list of six (legs 1…6): the legs' friction at the actuator
+  # joint, f = F_v·q̇4 + F_c·tanh(q̇4/v_c), added to the actuator forces (not the drive's own).
+  # leg_viscous_friction: 0.0     # F_v (N·s/m, ≥ 0; default 0)
+  # leg_coulomb_friction: 0.0     # F_c (N, ≥ 0; default 0)
+  # leg_coulomb_velocity: 0.001   # v_c (m/s, > 0; default 0.001): smooths the sign of q̇4
   # A 200 W AC servo motor on a 16 mm ball screw with a 5 mm lead, direct (coupling) drive.
   # Motor: Yaskawa SGMP-02B (100 VAC, 200 W, rated torque 0.637 N·m, peak 1.91 N·m, 3000 r/min),
   #   "Ratings and Specifications of 100-VAC SGMP Servomotors", Yaskawa Σ-series SGM/SGMP servomotor
@@ -46,8 +51,10 @@ actuator:
 gravity: [0.0, 0.0, -9.8]         # g in the base frame B (m/s²)
 
 # Link L_ij carries frame F_ij (D–H frame i of leg j); MP carries the platform frame P.
-# com: centre of mass in the link's own frame (m); inertia: principal moments
-# [Ixx, Iyy, Izz] about the centre of mass, axes parallel to that frame (kg·m²).
+# com: centre of mass in the link's own frame (m); inertia about the centre of mass, axes
+# parallel to that frame (kg·m²): the principal moments [Ixx, Iyy, Izz] (as here), or the full
+# matrix [Ixx, Iyy, Izz, Ixy, Ixz, Iyz], Ixy… its off-diagonal elements (−∫xy dm, as URDF's ixy).
+# It must be a rigid body's: positive semi-definite, each principal moment ≤ the other two's sum.
 links:
   L1: {mass: 0.155, com: [0.005, 0.0, 0.0],    inertia: [2.5e-5, 2.6e-5, 2.6e-5]}   # base RR cross
   L2: {mass: 2.0,   com: [0.0, -0.067, 0.0],   inertia: [3.2e-3, 2.1e-3, 3.2e-3]}   # motor housing (mass assumed, spec §4 †)
