@@ -96,6 +96,18 @@ CASES.update({
                                          'gravity: [0.0, 0.0, -.inf]'), 'gravity[2]', 'finite'),
     'max force is a string': (_shipped_with('max_force: 1000.0', 'max_force: lots'),
                               'actuator.max_force', 'number'),
+    'a full tensor that is not positive semi-definite': (_shipped_with(
+        'inertia: [2.5e-2, 2.5e-2, 4.8e-2]', 'inertia: [2.5e-2, 2.5e-2, 4.8e-2, 3.0e-2, 0, 0]'),
+        'links.MP.inertia', 'not positive semi-definite'),
+    'a tensor of 5 elements': (_shipped_with(
+        'inertia: [1.4e-3, 1.4e-3, 3.2e-5]', 'inertia: [1.4e-3, 1.4e-3, 3.2e-5, 0, 0]'),
+        'links.L4.inertia', 'list of 3 numbers'),
+    'five leg frictions': (_shipped_with(
+        'max_force: 1000.0', 'max_force: 1000.0\n  leg_coulomb_friction: [1, 1, 1, 1, 1]'),
+        'actuator.leg_coulomb_friction', 'list of 6 (one per leg), got 5'),
+    'a negative leg friction': (_shipped_with(
+        'max_force: 1000.0', 'max_force: 1000.0\n  leg_viscous_friction: -2'),
+        'actuator.leg_viscous_friction', 'must be ≥ 0, got -2.0'),
     'empty file': (_text_case(''), '', 'empty file'),
     'only a comment': (_text_case('# nothing here\n'), '', 'empty file'),
     'a list, not a mapping': (_text_case('- geometry\n- joints\n'), '', 'mapping'),
