@@ -44,14 +44,9 @@ def _arrays_equal(a, b) -> bool:
     """Compare two dataclasses of one type field by field (arrays by value)."""
     if type(a) is not type(b):
         return NotImplemented
-    for item in fields(a):
-        if not item.compare:
-            continue
+    for item in (item for item in fields(a) if item.compare):
         x, y = getattr(a, item.name), getattr(b, item.name)
-        if isinstance(x, np.ndarray) or isinstance(y, np.ndarray):
-            if not np.array_equal(x, y):
-                return False
-        elif x != y:
+        if not (np.array_equal(x, y) if isinstance(x, np.ndarray) else x == y):
             return False
     return True
 
@@ -111,14 +106,11 @@ class Model:
     links: dict = field(repr=False)  # name -> LinkInertia, names LINK_NAMES
     source: str = field(default='<default model>', compare=False)   # where it was read
     drive: Drive | None = None     # actuator.drive: the legs' ball-screw drive (None: none)
-    # The legs' friction at the actuator joint (6,) (LEG_FRICTION_KEYS, ``leg_friction``);
-    # distinct from the drive's motor-side friction.
-    leg_viscous_friction: np.ndarray = field(
-        default_factory=lambda: _per_leg(LEG_FRICTION_KEYS['leg_viscous_friction']))
-    leg_coulomb_friction: np.ndarray = field(
-        default_factory=lambda: _per_leg(LEG_FRICTION_KEYS['leg_coulomb_friction']))
-    leg_coulomb_velocity: np.ndarray = field(
-        default_factory=lambda: _per_leg(LEG_FRICTION_KEYS['leg_coulomb_velocity']))
+    # The legs' friction at the actuator joint, arrays (6,) (LEG_FRICTION_KEYS, their
+    # defaults; ``leg_friction``); distinct from the drive's motor-side friction.
+    leg_viscous_friction: np.ndarray = LEG_FRICTION_KEYS['leg_viscous_friction']
+    leg_coulomb_friction: np.ndarray = LEG_FRICTION_KEYS['leg_coulomb_friction']
+    leg_coulomb_velocity: np.ndarray = LEG_FRICTION_KEYS['leg_coulomb_velocity']
 
     __eq__ = _arrays_equal      # every parameter equal (``source`` aside)
 
