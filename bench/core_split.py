@@ -269,8 +269,9 @@ def stage_gmres(outs, datas, rhss, indptr, indices, model, preconditioner, x):
             indptr, indices, datas[row], rhs, b_norm, True, model.settings[0], counters,
             history, joint_origins, joint_axes, leg_lu, leg_pivots, leg_n, platform_lu,
             platform_pivots, rot, org, x)
-        ne.finish(x, b_norm, residual, iterations, rot, qd, model, counters, history, forces,
-                  stats, info)
+        ne.finish(x, b_norm, residual, iterations, rot, qd, model.settings,
+                  model.leg_viscous_friction, model.leg_coulomb_friction,
+                  model.leg_coulomb_velocity, counters, history, forces, stats, info)
         total += iterations
     return total, counters[ne.FACTORISATIONS]
 
@@ -291,8 +292,9 @@ def stage_finish(outs, model):
     forces, stats, info = np.empty(6), np.zeros(2), np.zeros(kin.INFO_SIZE)
     for row in range(len(outs)):
         motion = kin.motion_views(outs[row])
-        ne.finish(outs[row, layout.OUT_X:], 1.0, 0.0, 1, motion[3], motion[1], model,
-                  counters, history, forces, stats, info)
+        ne.finish(outs[row, layout.OUT_X:], 1.0, 0.0, 1, motion[3], motion[1], model.settings,
+                  model.leg_viscous_friction, model.leg_coulomb_friction,
+                  model.leg_coulomb_velocity, counters, history, forces, stats, info)
     return 0
 
 

@@ -129,15 +129,15 @@ def euler_term(rot, inertia, omega, omega_dot, out):
     wd0 = rot[0, 0] * omega_dot[0] + rot[1, 0] * omega_dot[1] + rot[2, 0] * omega_dot[2]
     wd1 = rot[0, 1] * omega_dot[0] + rot[1, 1] * omega_dot[1] + rot[2, 1] * omega_dot[2]
     wd2 = rot[0, 2] * omega_dot[0] + rot[1, 2] * omega_dot[1] + rot[2, 2] * omega_dot[2]
-    iw0 = inertia[0, 0] * w0 + inertia[0, 1] * w1 + inertia[0, 2] * w2
-    iw1 = inertia[1, 0] * w0 + inertia[1, 1] * w1 + inertia[1, 2] * w2
-    iw2 = inertia[2, 0] * w0 + inertia[2, 1] * w1 + inertia[2, 2] * w2
-    local0 = (inertia[0, 0] * wd0 + inertia[0, 1] * wd1 + inertia[0, 2] * wd2
-              + w1 * iw2 - w2 * iw1)
-    local1 = (inertia[1, 0] * wd0 + inertia[1, 1] * wd1 + inertia[1, 2] * wd2
-              + w2 * iw0 - w0 * iw2)
-    local2 = (inertia[2, 0] * wd0 + inertia[2, 1] * wd1 + inertia[2, 2] * wd2
-              + w0 * iw1 - w1 * iw0)
+    # The six elements of the symmetric matrix, each read once.
+    xx, yy, zz = inertia[0, 0], inertia[1, 1], inertia[2, 2]
+    xy, xz, yz = inertia[0, 1], inertia[0, 2], inertia[1, 2]
+    iw0 = xx * w0 + xy * w1 + xz * w2
+    iw1 = xy * w0 + yy * w1 + yz * w2
+    iw2 = xz * w0 + yz * w1 + zz * w2
+    local0 = xx * wd0 + xy * wd1 + xz * wd2 + w1 * iw2 - w2 * iw1
+    local1 = xy * wd0 + yy * wd1 + yz * wd2 + w2 * iw0 - w0 * iw2
+    local2 = xz * wd0 + yz * wd1 + zz * wd2 + w0 * iw1 - w1 * iw0
     for a in range(3):
         out[a] = rot[a, 0] * local0 + rot[a, 1] * local1 + rot[a, 2] * local2
 
@@ -609,19 +609,18 @@ def leg_friction(viscous, coulomb, velocity, qd4):
 
 
 @njit(**_INNER)
-def finish(x, b_norm, residual, iterations, rot, qd, model, counters, history, forces, stats,
-           info):
+def finish(x, b_norm, residual, iterations, rot, qd, settings, viscous, coulomb, velocity,
+           counters, history, forces, stats, info):
     """
     Check the residual, keep x, compute and bound the actuator forces.
 
     Check the true residual, keep x as a warm start, the actuator forces f_4jz =
-    f_4j·Z_4j (paper Eq. 27) plus the legs' friction at q̇4 of the motion (qd, (6, 6)),
-    and the plausibility bound on that total; returns a status.  Every path of a setpoint
+    f_4j·Z_4j (paper Eq. 27) plus the legs' friction at q̇4 of the motion (qd, (6, 6);
+    viscous, coulomb, velocity: ModelArrays.leg_*), and the plausibility bound on that
+    total (settings: rtol, max_actuator_force); returns a status.  Every path of a setpoint
     ends here: the one place the friction is added; x stays the rigid body's.
     """
-    rtol, max_force = model.settings[0], model.settings[1]
-    viscous, coulomb = model.leg_viscous_friction, model.leg_coulomb_friction
-    velocity = model.leg_coulomb_velocity
+    rtol, max_force = settings[0], settings[1]
     stats[STAT_ITERATIONS], stats[STAT_RESIDUAL] = iterations, residual
     if not residual <= rtol:
         counters[HISTORY] = 0
@@ -762,8 +761,9 @@ def setpoint(inputs, orientation_kind, model, stream, out, motion, stats, info):
     rtol = settings[0]
     if b_norm == 0.0:
         x[:] = 0.0
-        return finish(x, b_norm, 0.0, 0, rot, qd, model, counters, history, forces, stats,
-                      info)
+        return finish(x, b_norm, 0.0, 0, rot, qd, settings, model.leg_viscous_friction,
+                      model.leg_coulomb_friction, model.leg_coulomb_velocity, counters,
+                      history, forces, stats, info)
     if not math.isfinite(b_norm):
         return OVERFLOW
     if solver == DIRECT:
@@ -785,8 +785,9 @@ def setpoint(inputs, orientation_kind, model, stream, out, motion, stats, info):
     if status != OK:
         counters[HISTORY] = 0
         return status
-    return finish(x, b_norm, residual, iterations, rot, qd, model, counters, history, forces,
-                  stats, info)
+    return finish(x, b_norm, residual, iterations, rot, qd, settings,
+                  model.leg_viscous_friction, model.leg_coulomb_friction,
+                  model.leg_coulomb_velocity, counters, history, forces, stats, info)
 
 
 #: The argument types of the entry kernels: a table of rows, a vector, the states' fields.
@@ -844,5 +845,6 @@ def complete_setpoint(model_fields, stream_fields, out, stats, info):
     rhs = stream.rhs
     b_norm = math.sqrt(np.dot(rhs, rhs))
     residual = relative_residual(model.indptr, model.indices, stream.data, x, rhs, b_norm)
-    return finish(x, b_norm, residual, 1, rot, qd, model, stream.counters, stream.history,
-                  forces, stats, info)
+    return finish(x, b_norm, residual, 1, rot, qd, model.settings, model.leg_viscous_friction,
+                  model.leg_coulomb_friction, model.leg_coulomb_velocity, stream.counters,
+                  stream.history, forces, stats, info)
