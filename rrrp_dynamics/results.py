@@ -44,7 +44,7 @@ class DynamicsResult(_MotorResult):
     The joint wrenches are computed from x when first asked for.
     """
 
-    actuator_forces: np.ndarray   # (6,) f_4jz = f_4j·Z_4j (N), positive pushes the platform out
+    actuator_forces: np.ndarray   # (6,) f_4j·Z_4j + leg friction (N), + pushes the platform out
     motion: LegMotion             # joint values, rates, link motion
     x: np.ndarray                 # the raw solution of A·x = b (system_layout's columns)
     solver_iterations: int
