@@ -24,6 +24,7 @@ import time
 import numba
 import numpy as np
 
+from . import dynamics_regressor
 from . import newton_euler as ne
 from .drive import check_torque_limit, motor_outputs
 from .errors import InputError, KinematicsError, SolverError
@@ -380,6 +381,25 @@ class InverseDynamics:
                               f'the plausibility bound ±{self.max_actuator_force:g} N',
                               'force_limit')
         raise_kinematics_error(status, info, self.model)
+
+    # ----- the regressor (issue 20) ------------------------------------------------------
+    def regressor(self, setpoints, params=('payload',), *, forces=None,
+                  threads: int | None = None):
+        """
+        Return the dynamics regressor of N setpoints: forces = Y·π + f_0 (doc/regressor.md).
+
+        setpoints: an (N, INPUT_SIZE) input table (system_layout.INPUT_FIELDS, the
+        orientation a quaternion (x, y, z, w) in the first four of its field), or the
+        arguments of ``solve_batch`` (positions, orientations, twists, accels[, wrenches[,
+        gravity]]); params: parameter set names (inertial_parameters: payload, links,
+        friction, drive; with drive Y gives the motor currents, the power flow's direction
+        from ``forces`` (N, 6) or else the model's forces).  Returns a
+        ``dynamics_regressor.Regressor``: row 6·i + j is setpoint i, leg j; π =
+        inertial_parameters.parameter_vector(model, params).  Threads as solve_batch.
+        """
+        return dynamics_regressor.regressor(self.model, self._model_arrays, self._new_stream,
+                                            self._raise, setpoints, params, self.gravity,
+                                            forces=forces, threads=threads)
 
 
 def warm_up(model: Model | None = None):
