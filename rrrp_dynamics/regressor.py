@@ -33,11 +33,13 @@ from .kernel_state import fields, model_arrays, ModelArrays, prototype, signatur
     stream_state, StreamState
 from .kinematics import ACTUATED_JOINT, entry, OK
 from .model import N_LEGS
-from .newton_euler import (block_apply, block_factor, joint_geometry, NEEDS_FACTORISATION,
-                           OVERFLOW, rotation_from_inputs, setpoint)
-from .system_layout import (ACCELERATION, ACCELERATION_STOP, ACTUATOR_BLOCK, AXIAL_LINK,
-                            axial_row, euler_row, force_column, GRAVITY, GRAVITY_STOP,
-                            LEG_LINKS, link_body, motion_views, newton_row,
+from .newton_euler import (block_factor, cross_add, joint_geometry, LEG_UNKNOWNS, lu_solve,
+                           NEEDS_FACTORISATION, OVERFLOW, platform_rows, project,
+                           rotation_from_inputs, setpoint)
+from .system_layout import (ACCELERATION, ACCELERATION_STOP, ACTUATOR_BLOCK,
+                            AXIAL_FROM_BODY, AXIAL_INTO_BODY, AXIAL_LINK, axial_row, euler_row,
+                            GRAVITY, GRAVITY_STOP, JOINT_BLOCKS, LEG_BODIES, LEG_LINKS,
+                            link_body, motion_views, newton_row, PLATFORM_BLOCK,
                             PLATFORM_EULER_ROWS, PLATFORM_NEWTON_ROWS, POSITION, POSITION_STOP,
                             STATS_SIZE, TWIST_STOP)
 
@@ -132,49 +134,169 @@ def body_terms(rot, origin, omega, omega_dot, acceleration, gravity, terms):
 
 
 @njit(**_INNER)
-def actuator_forces(x, rot, forces):
-    """Set forces = f_4jz = f_4j·Z_4j of a solution x (newton_euler.finish's)."""
+def leg_reduction(origins, axes, newton, euler, axial, exact, g, h, rho):
+    """
+    Set rho = the right-hand side ρ of one leg's reduced system R z = ρ of its rows of b.
+
+    newton, euler (LEG_BODIES, 3): the leg's Newton and Euler rows of b, axial its axial row
+    (``exact``); origins, axes: the leg's joint_origins, joint_axes; g, h: work arrays
+    (JOINT_BLOCKS, 3), (LEG_BODIES, 3).  newton_euler.block_apply's steps for one leg, up
+    to the solve with R (see block_factor there).
+    """
+    for c in range(3):
+        g[PLATFORM_BLOCK, c] = 0.0
+    for body in range(LEG_BODIES - 1, -1, -1):   # g_k = Σ_{bodies ≥ k} Newton terms
+        for c in range(3):
+            g[body, c] = g[body + 1, c] + newton[body, c]
+    for body in range(LEG_BODIES):               # h_b = N_b − r_b × g_b + r_(b+1) × g_(b+1)
+        for c in range(3):
+            h[body, c] = euler[body, c]
+        cross_add(origins[body], g[body], -1.0, h[body])
+        cross_add(origins[body + 1], g[body + 1], 1.0, h[body])
+    if exact:                                    # τ_4jz: −Z_4 τ_4jz in L_s, +Z_4 τ_4jz in L4
+        for c in range(3):
+            h[AXIAL_FROM_BODY, c] -= axial * axes[ACTUATOR_BLOCK, c, 2]
+            h[AXIAL_INTO_BODY, c] += axial * axes[ACTUATOR_BLOCK, c, 2]
+    t0 = t1 = 0.0
+    v = np.empty(3)
+    for body in range(LEG_BODIES - 1, -1, -1):
+        axes_in, axes_out = axes[body], axes[body + 1]
+        for c in range(3):
+            v[c] = h[body, c] + axes_out[c, 0] * t0 + axes_out[c, 1] * t1
+        rho[body] = -project(axes_in, v, 2)
+        t0, t1 = project(axes_in, v, 0), project(axes_in, v, 1)
+    rho[LEG_BODIES] = -(axes[ACTUATOR_BLOCK, 0, 2] * g[ACTUATOR_BLOCK, 0]
+                        + axes[ACTUATOR_BLOCK, 1, 2] * g[ACTUATOR_BLOCK, 1]
+                        + axes[ACTUATOR_BLOCK, 2, 2] * g[ACTUATOR_BLOCK, 2])
+
+
+@njit(**_INNER)
+def reduction(joint_origins, joint_axes, leg_lu, leg_pivots, leg_n, platform_lu,
+              platform_pivots, exact, newton_map, euler_map, axial_map, platform_map):
+    """
+    Fill the maps from the rows of b to the actuator forces s at a factorised A.
+
+    s = S⁻¹·(b_platform − Σ_j P_j R_j⁻¹ ρ_j) (block_factor): platform_map (6, 6) = S⁻¹ over
+    the platform's Newton then Euler rows; for leg j, C_j = −S⁻¹ P_j R_j⁻¹ (6×5) times ρ_j
+    of each unit row gives newton_map[j, body, c] (6,), euler_map[j, body, c], axial_map[j]:
+    the forces of a unit value in that row.
+    """
+    unit, column = np.empty(N_LEGS), np.empty(N_LEGS)
+    for r in range(N_LEGS):                      # S⁻¹ by columns
+        for c in range(N_LEGS):
+            unit[c] = 1.0 if c == r else 0.0
+        lu_solve(platform_lu, platform_pivots, unit)
+        for c in range(N_LEGS):
+            platform_map[c, r] = unit[c]
+    gain = np.empty((LEG_UNKNOWNS, N_LEGS))      # C_j, by columns
+    z = np.empty(LEG_UNKNOWNS)
+    newton, euler = np.zeros((LEG_BODIES, 3)), np.zeros((LEG_BODIES, 3))
+    g, h, rho = np.empty((JOINT_BLOCKS, 3)), np.empty((LEG_BODIES, 3)), np.empty(LEG_UNKNOWNS)
     for j in range(N_LEGS):
-        forces[j] = (x[force_column(ACTUATOR_BLOCK, j, 0)] * rot[j, ACTUATED_JOINT, 0, 2]
-                     + x[force_column(ACTUATOR_BLOCK, j, 1)] * rot[j, ACTUATED_JOINT, 1, 2]
-                     + x[force_column(ACTUATOR_BLOCK, j, 2)] * rot[j, ACTUATED_JOINT, 2, 2])
+        for i in range(LEG_UNKNOWNS):
+            for k in range(LEG_UNKNOWNS):
+                z[k] = 1.0 if k == i else 0.0
+            lu_solve(leg_lu[j], leg_pivots[j], z)
+            column[:] = 0.0
+            platform_rows(joint_origins[j, PLATFORM_BLOCK], joint_axes[j, PLATFORM_BLOCK], z,
+                          column)
+            for out in range(N_LEGS):
+                total = 0.0
+                for c in range(N_LEGS):
+                    total -= platform_map[out, c] * column[c]
+                gain[i, out] = total
+        origins, axes = joint_origins[j], joint_axes[j]
+        for body in range(LEG_BODIES):
+            for c in range(3):
+                newton[body, c] = 1.0
+                leg_reduction(origins, axes, newton, euler, 0.0, exact, g, h, rho)
+                apply_gain(gain, rho, newton_map[j, body, c])
+                newton[body, c] = 0.0
+                euler[body, c] = 1.0
+                leg_reduction(origins, axes, newton, euler, 0.0, exact, g, h, rho)
+                apply_gain(gain, rho, euler_map[j, body, c])
+                euler[body, c] = 0.0
+        if exact:
+            leg_reduction(origins, axes, newton, euler, 1.0, exact, g, h, rho)
+            apply_gain(gain, rho, axial_map[j])
+        else:
+            axial_map[j, :] = 0.0
+
+
+@njit(**_INNER)
+def apply_gain(gain, rho, out):
+    """Set out = C·ρ (gain: C by columns, (LEG_UNKNOWNS, 6))."""
+    for c in range(N_LEGS):
+        out[c] = 0.0
+    for i in range(LEG_UNKNOWNS):
+        value = rho[i]
+        if value != 0.0:
+            for c in range(N_LEGS):
+                out[c] += gain[i, c] * value
+
+
+@njit(**_INNER)
+def add_body(matrix, first_row, first_column, newton, euler, axial, terms, with_axial):
+    """Add a body's columns: matrix rows += the maps (6 a row of b) times its terms."""
+    for k in range(BODY_PARAMETERS):
+        for c in range(3):
+            g, n = terms[c, k], terms[3 + c, k]
+            for out in range(N_LEGS):
+                matrix[first_row + out, first_column + k] += (newton[c, out] * g
+                                                              + euler[c, out] * n)
+        if with_axial:
+            a = terms[AXIAL_TERM, k]
+            for out in range(N_LEGS):
+                matrix[first_row + out, first_column + k] += axial[out] * a
 
 
 @njit(**_INNER)
 def setpoint_regressor(inputs, orientation_kind, model, stream, payload_column, links_column,
-                       out, motion, matrix, first_row, offset, info):
+                       out, motion, work, matrix, first_row, offset, info):
     """
     Fill one setpoint's rows of the regressor and f_0; returns a status code.
 
     ``newton_euler.setpoint`` with the model of the unchosen bodies (the chosen ones massless)
     and the ``direct`` solver validates the inputs, solves the IK and the link motion and
-    leaves that model's b; the block elimination of A then gives f_0 of it and the forces of
-    every column's b (module docstring).  matrix rows first_row…first_row + 5, columns from
-    payload_column (MP's 10) and links_column (L1…L5's 50), NO_COLUMNS: not wanted.
+    leaves that model's b; the block elimination of A, factorised once, gives the maps from
+    the rows of b to the forces (``reduction``), which give f_0 of that b and the columns of
+    the bodies' terms (module docstring).  matrix rows first_row…first_row + 5, columns from
+    payload_column (MP's 10) and links_column (L1…L5's 50), NO_COLUMNS: not wanted; they
+    are added to (zeros before).  work: the maps (``regressor_rows``).
     """
+    newton_map, euler_map, axial_map, platform_map = work
     status = setpoint(inputs, orientation_kind, model, stream, out, motion,
                       np.zeros(STATS_SIZE), info)
     if status != OK and status != NEEDS_FACTORISATION:
         return status
     rot, org, body_twist, body_twist_rate = motion[3], motion[4], motion[5], motion[6]
-    exact = model.exact
-    preconditioner = (stream.joint_origins, stream.joint_axes, stream.leg_lu, stream.leg_pivots,
-                      stream.leg_n, stream.platform_lu, stream.platform_pivots)
+    exact, rhs = model.exact, stream.rhs
     joint_geometry(rot, org, stream.joint_origins, stream.joint_axes)
-    status = block_factor(*preconditioner)
+    status = block_factor(stream.joint_origins, stream.joint_axes, stream.leg_lu,
+                          stream.leg_pivots, stream.leg_n, stream.platform_lu,
+                          stream.platform_pivots)
     if status != OK:
         return status
-    size = len(stream.rhs)
-    x, column, forces = np.empty(size), np.empty(size), np.empty(N_LEGS)
-    block_apply(*preconditioner, exact, stream.rhs, x)
-    actuator_forces(x, rot, forces)
-    for j in range(N_LEGS):
-        offset[j] = forces[j]
-        if not math.isfinite(forces[j]):
+    reduction(stream.joint_origins, stream.joint_axes, stream.leg_lu, stream.leg_pivots,
+              stream.leg_n, stream.platform_lu, stream.platform_pivots, exact, newton_map,
+              euler_map, axial_map, platform_map)
+    for i in range(N_LEGS):                       # f_0 = the maps · b of the rest
+        total = 0.0
+        for c in range(3):
+            total += (platform_map[i, c] * rhs[PLATFORM_NEWTON_ROWS + c]
+                      + platform_map[i, 3 + c] * rhs[PLATFORM_EULER_ROWS + c])
+        for j in range(N_LEGS):
+            for body in range(LEG_BODIES):
+                for c in range(3):
+                    total += (newton_map[j, body, c, i] * rhs[newton_row(body, j, c)]
+                              + euler_map[j, body, c, i] * rhs[euler_row(body, j, c)])
+            if exact:
+                total += axial_map[j, i] * rhs[axial_row(j)]
+        if not math.isfinite(total):
             return OVERFLOW
+        offset[i] = total
     gravity = inputs[GRAVITY:GRAVITY_STOP]
     terms = np.empty((BODY_TERMS, BODY_PARAMETERS))
-    acceleration = np.empty(3)
     if payload_column != NO_COLUMNS:
         rotation = np.empty((3, 3))
         rotation_from_inputs(inputs, orientation_kind, rotation, info)
@@ -182,36 +304,20 @@ def setpoint_regressor(inputs, orientation_kind, model, stream, payload_column, 
         body_terms(rotation, inputs[POSITION:POSITION_STOP], inputs[angular:TWIST_STOP],
                    inputs[ACCELERATION_STOP - ANGULAR:ACCELERATION_STOP],
                    inputs[ACCELERATION:ACCELERATION_STOP - ANGULAR], gravity, terms)
-        for k in range(BODY_PARAMETERS):
-            column[:] = 0.0
-            for c in range(3):
-                column[PLATFORM_NEWTON_ROWS + c] = terms[c, k]
-                column[PLATFORM_EULER_ROWS + c] = terms[3 + c, k]
-            block_apply(*preconditioner, exact, column, x)
-            actuator_forces(x, rot, forces)
-            for j in range(N_LEGS):
-                matrix[first_row + j, payload_column + k] = forces[j]
+        add_body(matrix, first_row, payload_column, platform_map[:, :3].T,
+                 platform_map[:, 3:].T, axial_map[0], terms, False)
     if links_column != NO_COLUMNS:
-        leg_terms = np.empty((N_LEGS, BODY_TERMS, BODY_PARAMETERS))
-        for link in range(LEG_LINKS):
-            body = link_body(link)
-            for j in range(N_LEGS):
+        acceleration = np.empty(3)
+        for j in range(N_LEGS):
+            for link in range(LEG_LINKS):
+                body = link_body(link)
                 point_acceleration(body_twist[j, link], body_twist_rate[j, link], org[j, 5],
                                    org[j, link], acceleration)
                 body_terms(rot[j, link], org[j, link], body_twist[j, link, 3:],
-                           body_twist_rate[j, link, 3:], acceleration, gravity, leg_terms[j])
-            for k in range(BODY_PARAMETERS):
-                column[:] = 0.0
-                for j in range(N_LEGS):
-                    for c in range(3):
-                        column[newton_row(body, j, c)] = leg_terms[j, c, k]
-                        column[euler_row(body, j, c)] = leg_terms[j, 3 + c, k]
-                    if exact and link == AXIAL_LINK:
-                        column[axial_row(j)] = leg_terms[j, AXIAL_TERM, k]
-                block_apply(*preconditioner, exact, column, x)
-                actuator_forces(x, rot, forces)
-                for j in range(N_LEGS):
-                    matrix[first_row + j, links_column + BODY_PARAMETERS * link + k] = forces[j]
+                           body_twist_rate[j, link, 3:], acceleration, gravity, terms)
+                add_body(matrix, first_row, links_column + BODY_PARAMETERS * link,
+                         newton_map[j, body], euler_map[j, body], axial_map[j], terms,
+                         exact and link == AXIAL_LINK)
     return OK
 
 
@@ -235,11 +341,13 @@ def regressor_rows(inputs, orientation_kind, model_fields, stream_fields, start,
     model, stream = model_arrays(model_fields), stream_state(stream_fields)
     motion = motion_views(out)
     q, qd, qdd = motion[0], motion[1], motion[2]
+    work = (np.empty((N_LEGS, LEG_BODIES, 3, N_LEGS)), np.empty((N_LEGS, LEG_BODIES, 3, N_LEGS)),
+            np.empty((N_LEGS, N_LEGS)), np.empty((N_LEGS, N_LEGS)))
     stats[0] = 0
     for row in range(start, stop):
         status = setpoint_regressor(inputs[row], orientation_kind, model, stream,
-                                    payload_column, links_column, out, motion, matrix,
-                                    N_LEGS * row, offset[row], info)
+                                    payload_column, links_column, out, motion, work,
+                                    matrix, N_LEGS * row, offset[row], info)
         if status != OK:
             return status
         for j in range(N_LEGS):
