@@ -133,7 +133,8 @@ def regressor(model, model_arrays, new_stream, raise_error, setpoints, params, g
     if 'links' in kinds:
         rest = rest._replace(mass=np.zeros_like(rest.mass), inertia=np.zeros_like(rest.inertia))
     if 'payload' in kinds:
-        rest = rest._replace(platform=np.zeros_like(rest.platform))
+        rest = rest._replace(platform_mass=0.0,
+                             platform_inertia=np.zeros_like(rest.platform_inertia))
     _run(rest, new_stream, raise_error, inputs, kind, matrix, offset, actuator,
          start.get('payload', kernels.NO_COLUMNS), start.get('links', kernels.NO_COLUMNS),
          model, threads)

@@ -69,18 +69,21 @@ def assert_close(predicted, forces, tolerance):
 
 
 @pytest.mark.parametrize('formulation', ['exact', 'paper'])
-@pytest.mark.parametrize('params', [('payload',), ('links',), ('links', 'payload')])
+@pytest.mark.parametrize('params', [('payload',), ('links',), ('friction',),
+                                    ('links', 'payload', 'friction')])
 def test_y_pi_plus_f0_is_solve(formulation, params):
+    """Physically consistent random bodies (full tensors) and friction, random motions."""
     rng = np.random.default_rng(len(formulation) * 7 + len(params))
-    model = random_model(rng, friction=False)
+    model = random_model(rng, full=True)
     motion = random_motion(rng, 40)
     regressor = InverseDynamics(model, formulation=formulation).regressor(motion, params)
     assert regressor.matrix.shape == (240, len(parameter_names(params)))
     assert regressor.names == parameter_names(params) and regressor.measured == 'force'
     pi = parameter_vector(model, params)
+    assert physical_problems(params, pi) == []
     assert_close(regressor.predict(pi), forces_of(model, motion, formulation), 1e-10)
     # another π: the regressor of a model does not depend on the chosen bodies' values
-    other = random_model(rng, friction=False)
+    other = random_model(rng, full=True)
     other = model_with_parameters(model, params, parameter_vector(other, params))
     assert_close(regressor.predict(parameter_vector(other, params)),
                  forces_of(other, motion, formulation), 1e-10)
@@ -120,37 +123,34 @@ def test_friction_columns():
         assert not np.any(rows[:, leg, others])
 
 
-def _central_difference(model, params, index, motion, step):
+def _central_difference(model, params, index, motion, step, formulation):
     values = parameter_vector(model, params)
     plus, minus = values.copy(), values.copy()
     plus[index] += step
     minus[index] -= step
-    return (forces_of(model_with_parameters(model, params, plus), motion)
-            - forces_of(model_with_parameters(model, params, minus), motion)) / (2 * step)
+    return (forces_of(model_with_parameters(model, params, plus), motion, formulation)
+            - forces_of(model_with_parameters(model, params, minus), motion, formulation)
+            ) / (2 * step)
 
 
-def test_each_column_is_a_central_difference_of_solve():
-    """Every parameter of payload and links whose model the kernels can hold (diagonal)."""
+@pytest.mark.parametrize('formulation', ['exact', 'paper'])
+def test_each_column_is_a_central_difference_of_solve(formulation):
+    """Every parameter of payload, links and friction, about a model with full tensors."""
     rng = np.random.default_rng(5)
-    motion = random_motion(rng, 4)
-    params = ('payload', 'links')
-    regressor = InverseDynamics(MODEL).regressor(motion, params)
-    values = parameter_vector(MODEL, params)
-    checked = 0
+    model = random_model(rng, full=True)
+    motion = random_motion(rng, 3)
+    params = ('payload', 'links', 'friction')
+    regressor = InverseDynamics(model, formulation=formulation).regressor(motion, params)
+    values = parameter_vector(model, params)
     for index, name in enumerate(regressor.names):
-        step = 1e-3 * max(abs(values[index]), 1e-3 * abs(values[index - index % 10]))
-        step = max(step, 1e-6)
-        plus = values.copy()
-        plus[index] += step
-        body = model_with_parameters(MODEL, params, plus).links[name.split('.')[0]]
-        if np.count_nonzero(body.inertia - np.diag(np.diagonal(body.inertia))):
-            continue                     # the kernels take principal moments for now
+        # steps of 1e-3 of the body's mass (times 1 m, 1 m² for moments), of 1e-3 of F
+        mass = values[index - index % 10] if index < 60 else 1.0
+        step = 1e-3 * (mass if name.split('.')[1] in ('m', 'mx', 'my', 'mz', 'Fv', 'Fc')
+                       else mass * 1e-3)
         column = regressor.matrix[:, index]
-        difference = _central_difference(MODEL, params, index, motion, step)
+        difference = _central_difference(model, params, index, motion, step, formulation)
         scale = max(np.abs(column).max(), 1.0)
         assert np.max(np.abs(difference - column)) <= 1e-6 * scale, name
-        checked += 1
-    assert checked >= 30             # all 60 once the kernels take the full tensor
 
 
 def test_the_table_and_the_arguments_give_one_regressor():
@@ -194,18 +194,17 @@ def test_drive_currents_are_the_drive_law():
     regressor = InverseDynamics(model).regressor(motion, params)
     assert regressor.measured == 'current'
     assert regressor.names[-3:] == ('drive.Jm', 'drive.bm', 'drive.tau_c')
-    # the leg friction is not in solve's kernels yet: the drive law on solve + friction
-    dynamics = InverseDynamics(model, solver='direct')
-    result = dynamics.solve_batch(*motion)
-    forces = result.actuator_forces + leg_friction(model, result.qd[:, :, 3])
-    currents = motor_outputs(DRIVE, forces, result.q[:, :, 3], result.qd[:, :, 3],
-                             result.qdd[:, :, 3]).current
+    result = InverseDynamics(model, solver='direct').solve_batch(*motion)
+    forces, qd4 = result.actuator_forces, result.qd[:, :, 3]
+    currents = result.motor_currents
+    assert np.allclose(currents, motor_outputs(DRIVE, forces, result.q[:, :, 3], qd4,
+                                               result.qdd[:, :, 3]).current, rtol=1e-14)
     predicted = regressor.predict(parameter_vector(model, params))
     assert np.max(np.abs(predicted - currents.ravel())) <= 1e-10 * max(
         np.abs(currents).max(), 1.0)
-    assert np.array_equal(regressor.driving, (forces * result.qd[:, :, 3] >= 0).ravel())
+    assert np.array_equal(regressor.driving, (forces * qd4 >= 0).ravel())
     flipped = InverseDynamics(model).regressor(motion, params, forces=-forces)
-    standing = (result.qd[:, :, 3] == 0).ravel()
+    standing = (qd4 == 0).ravel()
     assert np.array_equal(flipped.driving, ~regressor.driving | standing)
 
 
