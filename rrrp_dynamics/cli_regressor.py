@@ -9,15 +9,18 @@ The identifiable combinations of the parameter sets on a rich excitation of the 
 (base_parameters, doc/regressor.md): the rank, the condition number of the base columns,
 each base parameter by name and the unidentifiable names.  ``cli`` registers it with
 ``add_regressor_commands``; a bad option exits with code 2 (a bad model file too,
-``cli.main``).  Part of the command line (beside ``cli``, which imports it).
+``cli.main``; ``drive`` without a drive and its torque constant too), an excitation outside
+the model's workspace with code 1.  Part of the command line (beside ``cli``, which imports it).
 """
 from __future__ import annotations
 
 import argparse
 from pathlib import Path
+import sys
 
 from .base_parameters import base_parameters, excitation, RANK_TOLERANCE
 from .dynamics import FORMULATIONS, InverseDynamics
+from .errors import SetpointError
 from .inertial_parameters import PARAMETER_SETS, parameter_sets
 from .model import default_model, load_model
 
@@ -62,8 +65,13 @@ def run_base_parameters(args) -> int:
     try:
         regressor = dynamics.regressor(excitation(model, args.samples, args.seed), args.params)
         base = base_parameters(regressor.matrix, regressor.names, args.tolerance)
-    except ValueError as err:
-        raise SystemExit(f'rrrp-dynamics: error: base-parameters: {err}') from None
+    except SetpointError as err:          # the excitation leaves this model's workspace
+        print(f'rrrp-dynamics: error: base-parameters: the excitation, setpoint {err.row}: '
+              f'{err}', file=sys.stderr)
+        return 1
+    except ValueError as err:             # e.g. drive without a drive, a bad tolerance
+        print(f'rrrp-dynamics: error: base-parameters: {err}', file=sys.stderr)
+        return 2
     print(f'base parameters of {",".join(args.params)} ({regressor.measured}s; model '
           f'{model.source}, {args.formulation} formulation, {args.samples} setpoints of a '
           'random smooth motion about home)')

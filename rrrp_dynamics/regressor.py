@@ -1,5 +1,5 @@
 """
-The compiled dynamics regressor: actuator forces = Y·π + f_0, column by column.
+The compiled dynamics regressor: actuator forces = Y·π + f_0, by the linear structure.
 
 The right-hand side b of the Newton–Euler system A·x = b (paper Eq. 21, newton_euler) is
 linear in each body's ten parameters π_B = (m, m·c, the elements of I_O), written with the
@@ -10,12 +10,14 @@ a = Rᵀ(a_O − g), ω, ω̇ in it too, a body's terms are::
     M_O = I_O ω̇ + ω × (I_O ω) + (m c) × a                 (Euler about O)
 
 and, in B, the Newton rows take R·G, the Euler rows (about B's origin) R·M_O + r_O × R·G,
-L3's axial row of ``exact`` (spec §5) Z_3·R·M_O, the last component of M_O.  A's inverse is
-linear, so the actuator forces of one unit parameter are those of its column of b: the
-``block`` solver's exact elimination of A (newton_euler.block_factor, once a setpoint)
-applied to it.  f_0, the forces of everything else, is the same elimination applied to the
-b that newton_euler.right_hand_side makes with the chosen bodies' masses and inertias zero
-(the other bodies with the model's values, the applied wrench): it does not depend on Y.
+L3's axial row of ``exact`` (spec §5) Z_3·R·M_O, the last component of M_O.  The actuator
+forces are a linear function of b, s = W·b, with W of the geometry alone: A is factorised
+once a setpoint by the ``block`` solver's exact elimination (newton_euler.block_factor) and
+``reduction`` gives W by the rows of b that a body fills (a leg's 25, the platform's 6; the
+forces of a unit value in each).  A column of Y is W times the body's terms; f_0, the forces
+of everything else, is W times the b that newton_euler.right_hand_side makes with the
+chosen bodies' masses and inertias zero (the other bodies with the model's values, the
+applied wrench): it does not depend on Y.
 
 The entry ``regressor_rows`` runs over rows of an input table (system_layout's INPUT_FIELDS)
 as one stream (the IK warm-started along it, as ``newton_euler.solve_rows``).

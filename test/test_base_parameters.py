@@ -134,3 +134,5 @@ def test_the_command_prints_them(capsys):
         main(['base-parameters', '--params', 'payload,wheels'])
     assert stopped.value.code == 2
     assert "unknown parameter set 'wheels'" in capsys.readouterr().err
+    assert main(['base-parameters', '--params', 'drive', '--samples', '50']) == 2
+    assert 'needs a drive' in capsys.readouterr().err
