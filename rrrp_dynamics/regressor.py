@@ -36,7 +36,7 @@ from .kernel_state import fields, model_arrays, ModelArrays, prototype, signatur
 from .kinematics import ACTUATED_JOINT, entry, OK
 from .model import N_LEGS
 from .newton_euler import (block_factor, cross_add, joint_geometry, LEG_UNKNOWNS, lu_solve,
-                           NEEDS_FACTORISATION, OVERFLOW, platform_rows, project,
+                           NEEDS_FACTORISATION, OVERFLOW, platform_rows,
                            rotation_from_inputs, setpoint)
 from .system_layout import (ACCELERATION, ACCELERATION_STOP, ACTUATOR_BLOCK,
                             AXIAL_FROM_BODY, AXIAL_INTO_BODY, AXIAL_LINK, axial_row, euler_row,
@@ -76,23 +76,24 @@ def point_acceleration(twist, twist_rate, reference, point, out):
 
 
 @njit(**_INNER)
-def body_terms(rot, origin, omega, omega_dot, acceleration, gravity, terms):
+def body_terms(rot, origin, omega, omega_dot, acceleration, gravity, terms, local, kw, frame):
     """
     Fill terms (BODY_TERMS, BODY_PARAMETERS): one body's terms of b per unit parameter.
 
     Rows: R·G (3), R·M_O + r_O × R·G (3, about B's origin), the last component of M_O (the
     axial moment about the frame's Z); columns m, mx, my, mz, Ixx, Iyy, Izz, Ixy, Ixz, Iyz
     (module docstring).  rot, origin: the body's frame in B; omega, omega_dot, acceleration
-    (of origin), gravity in B.
+    (of origin), gravity in B; local (6, BODY_PARAMETERS), kw (3, 6), frame (3, 3): work
+    arrays (a kernel's allocation costs more than these few products).
     """
-    a, w, wd = np.empty(3), np.empty(3), np.empty(3)
+    a, w, wd = frame[0], frame[1], frame[2]
     for k in range(3):                      # into the body's frame: Rᵀ·
         a[k] = (rot[0, k] * (acceleration[0] - gravity[0])
                 + rot[1, k] * (acceleration[1] - gravity[1])
                 + rot[2, k] * (acceleration[2] - gravity[2]))
         w[k] = rot[0, k] * omega[0] + rot[1, k] * omega[1] + rot[2, k] * omega[2]
         wd[k] = rot[0, k] * omega_dot[0] + rot[1, k] * omega_dot[1] + rot[2, k] * omega_dot[2]
-    local = np.zeros((6, BODY_PARAMETERS))  # G, M_O in the body's frame
+    local[:, :] = 0.0                       # G, M_O in the body's frame
     ww = w[0] * w[0] + w[1] * w[1] + w[2] * w[2]
     for c in range(3):
         local[c, 0] = a[c]                  # G = m a
@@ -104,7 +105,7 @@ def body_terms(rot, origin, omega, omega_dot, acceleration, gravity, terms):
         local[3 + (k + 1) % 3, 1 + k] -= a[(k + 2) % 3]       # e_k × a
         local[3 + (k + 2) % 3, 1 + k] += a[(k + 1) % 3]
     # M_O += I_O ω̇ + ω × (I_O ω): I v = K(v)·(Ixx, Iyy, Izz, Ixy, Ixz, Iyz).
-    kw = np.zeros((3, 6))
+    kw[:, :] = 0.0
     kw[0, 0], kw[1, 1], kw[2, 2] = w[0], w[1], w[2]
     kw[0, 3], kw[1, 3] = w[1], w[0]
     kw[0, 4], kw[2, 4] = w[2], w[0]
@@ -160,13 +161,14 @@ def leg_reduction(origins, axes, newton, euler, axial, exact, g, h, rho):
             h[AXIAL_FROM_BODY, c] -= axial * axes[ACTUATOR_BLOCK, c, 2]
             h[AXIAL_INTO_BODY, c] += axial * axes[ACTUATOR_BLOCK, c, 2]
     t0 = t1 = 0.0
-    v = np.empty(3)
     for body in range(LEG_BODIES - 1, -1, -1):
         axes_in, axes_out = axes[body], axes[body + 1]
-        for c in range(3):
-            v[c] = h[body, c] + axes_out[c, 0] * t0 + axes_out[c, 1] * t1
-        rho[body] = -project(axes_in, v, 2)
-        t0, t1 = project(axes_in, v, 0), project(axes_in, v, 1)
+        v0 = h[body, 0] + axes_out[0, 0] * t0 + axes_out[0, 1] * t1
+        v1 = h[body, 1] + axes_out[1, 0] * t0 + axes_out[1, 1] * t1
+        v2 = h[body, 2] + axes_out[2, 0] * t0 + axes_out[2, 1] * t1
+        rho[body] = -(axes_in[0, 2] * v0 + axes_in[1, 2] * v1 + axes_in[2, 2] * v2)
+        t0 = axes_in[0, 0] * v0 + axes_in[1, 0] * v1 + axes_in[2, 0] * v2
+        t1 = axes_in[0, 1] * v0 + axes_in[1, 1] * v1 + axes_in[2, 1] * v2
     rho[LEG_BODIES] = -(axes[ACTUATOR_BLOCK, 0, 2] * g[ACTUATOR_BLOCK, 0]
                         + axes[ACTUATOR_BLOCK, 1, 2] * g[ACTUATOR_BLOCK, 1]
                         + axes[ACTUATOR_BLOCK, 2, 2] * g[ACTUATOR_BLOCK, 2])
@@ -240,16 +242,15 @@ def apply_gain(gain, rho, out):
 @njit(**_INNER)
 def add_body(matrix, first_row, first_column, newton, euler, axial, terms, with_axial):
     """Add a body's columns: matrix rows += the maps (6 a row of b) times its terms."""
-    for k in range(BODY_PARAMETERS):
-        for c in range(3):
-            g, n = terms[c, k], terms[3 + c, k]
-            for out in range(N_LEGS):
-                matrix[first_row + out, first_column + k] += (newton[c, out] * g
-                                                              + euler[c, out] * n)
-        if with_axial:
-            a = terms[AXIAL_TERM, k]
-            for out in range(N_LEGS):
-                matrix[first_row + out, first_column + k] += axial[out] * a
+    for out in range(N_LEGS):
+        n0, n1, n2 = newton[0, out], newton[1, out], newton[2, out]
+        e0, e1, e2 = euler[0, out], euler[1, out], euler[2, out]
+        a = axial[out] if with_axial else 0.0
+        row = matrix[first_row + out]
+        for k in range(BODY_PARAMETERS):
+            row[first_column + k] += (n0 * terms[0, k] + n1 * terms[1, k] + n2 * terms[2, k]
+                                      + e0 * terms[3, k] + e1 * terms[4, k]
+                                      + e2 * terms[5, k] + a * terms[AXIAL_TERM, k])
 
 
 @njit(**_INNER)
@@ -264,9 +265,9 @@ def setpoint_regressor(inputs, orientation_kind, model, stream, payload_column, 
     the rows of b to the forces (``reduction``), which give f_0 of that b and the columns of
     the bodies' terms (module docstring).  matrix rows first_row…first_row + 5, columns from
     payload_column (MP's 10) and links_column (L1…L5's 50), NO_COLUMNS: not wanted; they
-    are added to (zeros before).  work: the maps (``regressor_rows``).
+    are added to (zeros before).  work: the maps and body_terms' arrays (``regressor_rows``).
     """
-    newton_map, euler_map, axial_map, platform_map = work
+    newton_map, euler_map, axial_map, platform_map, local, kw, frame = work
     status = setpoint(inputs, orientation_kind, model, stream, out, motion,
                       np.zeros(STATS_SIZE), info)
     if status != OK and status != NEEDS_FACTORISATION:
@@ -305,7 +306,8 @@ def setpoint_regressor(inputs, orientation_kind, model, stream, payload_column, 
         angular = TWIST_STOP - ANGULAR                     # (v, ω), (a, α): ω, α last
         body_terms(rotation, inputs[POSITION:POSITION_STOP], inputs[angular:TWIST_STOP],
                    inputs[ACCELERATION_STOP - ANGULAR:ACCELERATION_STOP],
-                   inputs[ACCELERATION:ACCELERATION_STOP - ANGULAR], gravity, terms)
+                   inputs[ACCELERATION:ACCELERATION_STOP - ANGULAR], gravity, terms, local,
+                   kw, frame)
         add_body(matrix, first_row, payload_column, platform_map[:, :3].T,
                  platform_map[:, 3:].T, axial_map[0], terms, False)
     if links_column != NO_COLUMNS:
@@ -316,7 +318,8 @@ def setpoint_regressor(inputs, orientation_kind, model, stream, payload_column, 
                 point_acceleration(body_twist[j, link], body_twist_rate[j, link], org[j, 5],
                                    org[j, link], acceleration)
                 body_terms(rot[j, link], org[j, link], body_twist[j, link, 3:],
-                           body_twist_rate[j, link, 3:], acceleration, gravity, terms)
+                           body_twist_rate[j, link, 3:], acceleration, gravity, terms, local,
+                           kw, frame)
                 add_body(matrix, first_row, links_column + BODY_PARAMETERS * link,
                          newton_map[j, body], euler_map[j, body], axial_map[j], terms,
                          exact and link == AXIAL_LINK)
@@ -344,7 +347,8 @@ def regressor_rows(inputs, orientation_kind, model_fields, stream_fields, start,
     motion = motion_views(out)
     q, qd, qdd = motion[0], motion[1], motion[2]
     work = (np.empty((N_LEGS, LEG_BODIES, 3, N_LEGS)), np.empty((N_LEGS, LEG_BODIES, 3, N_LEGS)),
-            np.empty((N_LEGS, N_LEGS)), np.empty((N_LEGS, N_LEGS)))
+            np.empty((N_LEGS, N_LEGS)), np.empty((N_LEGS, N_LEGS)),
+            np.empty((6, BODY_PARAMETERS)), np.empty((3, 6)), np.empty((3, 3)))
     stats[0] = 0
     for row in range(start, stop):
         status = setpoint_regressor(inputs[row], orientation_kind, model, stream,
