@@ -15,9 +15,9 @@ body's plus the legs' friction at q̇4 (``model.leg_friction``, added by the ker
 they are what the drive law and max_actuator_force see; the joint wrenches (x) stay the
 rigid body's.
 
-Core (no ROS): imports ``drive``, ``errors``, ``input_checks``, ``kernel_state``,
-``kinematics``, ``model``, ``newton_euler``, ``results``, ``rotation``, ``system_layout``;
-numba and scipy.
+Core (no ROS): imports ``drive``, ``dynamics_regressor`` (``regressor``), ``errors``,
+``input_checks``, ``kernel_state``, ``kinematics``, ``model``, ``newton_euler``, ``results``,
+``rotation``, ``system_layout``; numba and scipy.
 """
 from __future__ import annotations
 
