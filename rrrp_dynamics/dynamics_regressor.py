@@ -129,7 +129,7 @@ def regressor(model, model_arrays, new_stream, raise_error, setpoints, params, g
     matrix = np.zeros((N_LEGS * count, len(names)))
     offset, actuator = np.empty((count, N_LEGS)), np.empty((count, kernels.ACTUATOR_ROWS,
                                                             N_LEGS))
-    rest = model_arrays._replace(solver=ne.DIRECT)           # the unchosen bodies' model
+    rest = model_arrays                                     # the unchosen bodies' model
     if 'links' in kinds:
         rest = rest._replace(mass=np.zeros_like(rest.mass), inertia=np.zeros_like(rest.inertia))
     if 'payload' in kinds:

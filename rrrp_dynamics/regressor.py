@@ -33,17 +33,18 @@ import numpy as np
 from .kernel_cache import INNER_OPTIONS
 from .kernel_state import fields, model_arrays, ModelArrays, prototype, signature, \
     stream_state, StreamState
-from .kinematics import ACTUATED_JOINT, entry, OK
+from .kinematics import (ACTUATED_JOINT, copy_into, entry, OK, setpoint_kinematics,
+                         within_extrapolation_limit)
 from .model import N_LEGS
-from .newton_euler import (block_factor, cross_add, joint_geometry, LEG_UNKNOWNS, lu_solve,
-                           NEEDS_FACTORISATION, OVERFLOW, platform_rows,
-                           rotation_from_inputs, setpoint)
+from .newton_euler import (block_factor, cross_add, HAVE_INVERSE, joint_geometry,
+                           LEG_UNKNOWNS, lu_solve, OVERFLOW, platform_rows, Q_HISTORY,
+                           remember, right_hand_side, rotation_from_inputs, warm_start)
 from .system_layout import (ACCELERATION, ACCELERATION_STOP, ACTUATOR_BLOCK,
                             AXIAL_FROM_BODY, AXIAL_INTO_BODY, AXIAL_LINK, axial_row, euler_row,
                             GRAVITY, GRAVITY_STOP, JOINT_BLOCKS, LEG_BODIES, LEG_LINKS,
-                            link_body, motion_views, newton_row, PLATFORM_BLOCK,
-                            PLATFORM_EULER_ROWS, PLATFORM_NEWTON_ROWS, POSITION, POSITION_STOP,
-                            STATS_SIZE, TWIST_STOP)
+                            link_body, MOTION_Q, MOTION_Q_STOP, motion_views, newton_row,
+                            PLATFORM_BLOCK, PLATFORM_EULER_ROWS, PLATFORM_NEWTON_ROWS,
+                            POSITION, POSITION_STOP, TWIST, TWIST_STOP, WRENCH, WRENCH_STOP)
 
 _INNER = INNER_OPTIONS
 #: The parameters of one body (inertial_parameters.BODY_PARAMETERS) and the rows of its
@@ -254,23 +255,62 @@ def add_body(matrix, first_row, first_column, newton, euler, axial, terms, with_
 
 
 @njit(**_INNER)
+def setpoint_motion(inputs, orientation_kind, model, stream, out, motion, rotation, info):
+    """
+    Validate a setpoint, solve its IK and link motion, fill b of the model; returns a status.
+
+    ``newton_euler.setpoint``'s steps up to b (the same warm starts of the IK along the
+    stream), without A's values and the solve: an entry that linked ``setpoint`` would
+    compile GMRES a second time.  rotation: R of the platform.
+    """
+    q_warm, inverse_warm, q_history = stream.q_warm, stream.inverse_warm, stream.q_history
+    counters = stream.counters
+    status = rotation_from_inputs(inputs, orientation_kind, rotation, info)
+    if status != OK:
+        return status
+    position, twist = inputs[POSITION:POSITION_STOP], inputs[TWIST:TWIST_STOP]
+    accel = inputs[ACCELERATION:ACCELERATION_STOP]
+    wrench, gravity = inputs[WRENCH:WRENCH_STOP], inputs[GRAVITY:GRAVITY_STOP]
+    (q, _, _, rot, org, body_twist, body_twist_rate, com, com_acceleration, _) = motion
+    q_flat = out[MOTION_Q:MOTION_Q_STOP]                        # q of the motion, flat
+    warm_start(q_history, counters[Q_HISTORY], q_flat)
+    if not within_extrapolation_limit(q, q_warm):
+        copy_into(q, q_warm)
+    jac_inv = inverse_warm.copy()
+    status = setpoint_kinematics(position, rotation, twist, accel, q, jac_inv,
+                                 counters[HAVE_INVERSE] != 0, model.legs, True, motion, info)
+    if status != OK:
+        counters[Q_HISTORY] = 0
+        return status
+    counters[Q_HISTORY] = remember(q_history, counters[Q_HISTORY], q_flat)
+    copy_into(q_warm, q)
+    copy_into(inverse_warm, jac_inv)
+    counters[HAVE_INVERSE] = 1
+    right_hand_side(position, rotation, twist, accel, wrench, gravity, model.mass,
+                    model.inertia, model.platform_mass, model.platform_com,
+                    model.platform_inertia, rot, org, body_twist, body_twist_rate, com,
+                    com_acceleration, model.exact, stream.rhs)
+    return OK
+
+
+@njit(**_INNER)
 def setpoint_regressor(inputs, orientation_kind, model, stream, payload_column, links_column,
                        out, motion, work, matrix, first_row, offset, info):
     """
     Fill one setpoint's rows of the regressor and f_0; returns a status code.
 
-    ``newton_euler.setpoint`` with the model of the unchosen bodies (the chosen ones massless)
-    and the ``direct`` solver validates the inputs, solves the IK and the link motion and
-    leaves that model's b; the block elimination of A, factorised once, gives the maps from
+    ``setpoint_motion`` with the model of the unchosen bodies (the chosen ones massless)
+    validates the inputs, solves the IK and the link motion and leaves that model's b; the
+    block elimination of A, factorised once, gives the maps from
     the rows of b to the forces (``reduction``), which give f_0 of that b and the columns of
     the bodies' terms (module docstring).  matrix rows first_row…first_row + 5, columns from
     payload_column (MP's 10) and links_column (L1…L5's 50), NO_COLUMNS: not wanted; they
     are added to (zeros before).  work: the maps and body_terms' arrays (``regressor_rows``).
     """
-    newton_map, euler_map, axial_map, platform_map, local, kw, frame = work
-    status = setpoint(inputs, orientation_kind, model, stream, out, motion,
-                      np.zeros(STATS_SIZE), info)
-    if status != OK and status != NEEDS_FACTORISATION:
+    newton_map, euler_map, axial_map, platform_map, local, kw, frame, rotation = work
+    status = setpoint_motion(inputs, orientation_kind, model, stream, out, motion, rotation,
+                             info)
+    if status != OK:
         return status
     rot, org, body_twist, body_twist_rate = motion[3], motion[4], motion[5], motion[6]
     exact, rhs = model.exact, stream.rhs
@@ -301,8 +341,6 @@ def setpoint_regressor(inputs, orientation_kind, model, stream, payload_column, 
     gravity = inputs[GRAVITY:GRAVITY_STOP]
     terms = np.empty((BODY_TERMS, BODY_PARAMETERS))
     if payload_column != NO_COLUMNS:
-        rotation = np.empty((3, 3))
-        rotation_from_inputs(inputs, orientation_kind, rotation, info)
         angular = TWIST_STOP - ANGULAR                     # (v, ω), (a, α): ω, α last
         body_terms(rotation, inputs[POSITION:POSITION_STOP], inputs[angular:TWIST_STOP],
                    inputs[ACCELERATION_STOP - ANGULAR:ACCELERATION_STOP],
@@ -323,6 +361,10 @@ def setpoint_regressor(inputs, orientation_kind, model, stream, payload_column, 
                 add_body(matrix, first_row, links_column + BODY_PARAMETERS * link,
                          newton_map[j, body], euler_map[j, body], axial_map[j], terms,
                          exact and link == AXIAL_LINK)
+    for i in range(N_LEGS):                       # a finite b, yet terms too large
+        for value in matrix[first_row + i]:
+            if not math.isfinite(value):
+                return OVERFLOW
     return OK
 
 
@@ -339,16 +381,17 @@ def regressor_rows(inputs, orientation_kind, model_fields, stream_fields, start,
 
     Row i of inputs fills the rows 6·i … 6·i + 5 of matrix (leg j: 6·i + j) in the columns
     of payload_column and links_column, offset[i] (f_0 of its legs) and actuator[i] (q4, q̇4,
-    q̈4 of every leg: ACTUATOR_Q…); model_fields: the model of the unchosen bodies with the
-    ``direct`` solver.  stats[0] = rows done; stops at the first row that fails and returns
-    its status (figures in info), else OK.
+    q̈4 of every leg: ACTUATOR_Q…); model_fields: the model of the unchosen bodies.
+    stats[0] = rows done; stops at the first row that fails and returns its status (figures
+    in info), else OK.
     """
     model, stream = model_arrays(model_fields), stream_state(stream_fields)
     motion = motion_views(out)
     q, qd, qdd = motion[0], motion[1], motion[2]
     work = (np.empty((N_LEGS, LEG_BODIES, 3, N_LEGS)), np.empty((N_LEGS, LEG_BODIES, 3, N_LEGS)),
             np.empty((N_LEGS, N_LEGS)), np.empty((N_LEGS, N_LEGS)),
-            np.empty((6, BODY_PARAMETERS)), np.empty((3, 6)), np.empty((3, 3)))
+            np.empty((6, BODY_PARAMETERS)), np.empty((3, 6)), np.empty((3, 3)),
+            np.empty((3, 3)))
     stats[0] = 0
     for row in range(start, stop):
         status = setpoint_regressor(inputs[row], orientation_kind, model, stream,

@@ -262,6 +262,11 @@ def test_bad_input_is_a_clear_error():
     driven = InverseDynamics(dataclasses.replace(MODEL, drive=DRIVE))
     with pytest.raises(InputError, match=r'forces must have shape \(5, 6\)'):
         driven.regressor(motion, ('payload', 'drive'), forces=np.zeros(5))
+    broken = (motion[0], motion[1], motion[2].copy(), motion[3])
+    broken[2][3, 4] = np.nan
+    with pytest.raises(InputError, match='twist has a non-finite value') as caught:
+        dynamics.regressor(broken, ('links',))
+    assert caught.value.row == 3
     far = (motion[0] + [0.0, 0.0, 0.05],) + motion[1:]
     with pytest.raises(KinematicsError, match='stroke') as caught:
         dynamics.regressor(far, ('links',))
