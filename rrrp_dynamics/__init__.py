@@ -1,7 +1,8 @@
 """
 Online inverse dynamics of the 6-RR-RP-RR parallel manipulator.
 
-The package's public core API; imports ``dynamics``, ``errors`` and ``model`` only (importing
+The package's public core API; imports ``dynamics``, ``errors``, ``forward_kinematics`` and
+``model`` only (so that every entry kernel is defined when the package is; importing
 the package loads no ROS, bag or command-line module).
 
 The core (everything but ``node``, ``cli`` and the tools) needs numpy, scipy, pyyaml and
@@ -14,8 +15,10 @@ numba only (its compiled kernels: ``rrrp-dynamics compile``, or the first use, c
 """
 from .dynamics import DynamicsResult, InverseDynamics
 from .errors import InputError, KinematicsError, ModelError, RrrpError, SetpointError, SolverError
+from .forward_kinematics import ForwardKinematics, ForwardKinematicsError
 from .model import default_model, load_model, Model
 
-__all__ = ['DynamicsResult', 'InverseDynamics', 'InputError', 'KinematicsError', 'Model',
+__all__ = ['DynamicsResult', 'ForwardKinematics', 'ForwardKinematicsError', 'InverseDynamics',
+           'InputError', 'KinematicsError', 'Model',
            'ModelError', 'RrrpError', 'SetpointError', 'SolverError', 'default_model',
            'load_model']

@@ -44,7 +44,7 @@ def test_no_hand_written_signature_strings():
                     and id(node) not in docstrings):
                 assert not SIGNATURE_STRING.search(node.value), (name, node.value)
     assert SIGNATURE_STRING.search("'int64(float64[:, ::1], int64)'")
-    assert len(ENTRIES) == 4
+    assert len(ENTRIES) == 5
     for kernel in ENTRIES:
         assert isinstance(kernel.signature, numba.core.typing.templates.Signature), kernel
 

@@ -18,7 +18,7 @@ import sys
 PACKAGE = Path(__file__).resolve().parent.parent / 'rrrp_dynamics'
 #: layer of each module above the core (core = 0); a module imports only lower layers,
 #: or the modules of its own layer named in SAME_LAYER (core modules import each other).
-LAYERS = {'csv_io': 1, 'rosbag_io': 1,
+LAYERS = {'csv_io': 1, 'rosbag_io': 1, 'leg_signals': 1.5,
           'solve': 2, 'input_bags': 2, 'replay': 2, 'live_replay': 2, 'readiness': 2,
           'compare': 2,
           'plot': 2, 'demo': 2, 'node': 2, 'executor': 2,
