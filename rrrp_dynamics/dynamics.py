@@ -10,7 +10,10 @@ threads of its own (the kernel releases the GIL).  The numbering of the unknowns
 equations and the input vector is ``system_layout``'s, which also builds the sparsity
 pattern of A (CSC); the ``direct`` solver factorises A with scipy's sparse LU.  The kernels
 take the model and a stream as named tuples (``kernel_state``).  The results are
-``results``'; the argument checks ``input_checks``'.
+``results``'; the argument checks ``input_checks``'.  The actuator forces are the rigid
+body's plus the legs' friction at q̇4 (``model.leg_friction``, added by the kernel), and
+they are what the drive law and max_actuator_force see; the joint wrenches (x) stay the
+rigid body's.
 
 Core (no ROS): imports ``drive``, ``errors``, ``input_checks``, ``kernel_state``,
 ``kinematics``, ``model``, ``newton_euler``, ``results``, ``rotation``, ``system_layout``;
@@ -24,6 +27,7 @@ import time
 import numba
 import numpy as np
 
+from . import dynamics_regressor
 from . import newton_euler as ne
 from .drive import check_torque_limit, motor_outputs
 from .errors import InputError, KinematicsError, SolverError
@@ -108,7 +112,12 @@ class InverseDynamics:
             legs=self.kinematics.geometry,
             mass=np.array([link.mass for link in links], float),
             inertia=np.array([link.inertia for link in links], float),
-            platform=np.array([platform.mass, *platform.com, *platform.inertia], float),
+            platform_mass=float(platform.mass),
+            platform_com=np.array(platform.com, float),
+            platform_inertia=np.array(platform.inertia, float),
+            leg_viscous_friction=np.array(self.model.leg_viscous_friction, float),
+            leg_coulomb_friction=np.array(self.model.leg_coulomb_friction, float),
+            leg_coulomb_velocity=np.array(self.model.leg_coulomb_velocity, float),
             src=src, sign=sign, indices=indices, indptr=indptr, settings=self._settings,
             solver=_SOLVER_CODES[solver], exact=formulation == 'exact'))
         # The stream's state and work arrays (the kernel fills them in place).
@@ -379,6 +388,25 @@ class InverseDynamics:
                               f'the plausibility bound ±{self.max_actuator_force:g} N',
                               'force_limit')
         raise_kinematics_error(status, info, self.model)
+
+    # ----- the regressor (issue 20) ------------------------------------------------------
+    def regressor(self, setpoints, params=('payload',), *, forces=None,
+                  threads: int | None = None):
+        """
+        Return the dynamics regressor of N setpoints: forces = Y·π + f_0 (doc/regressor.md).
+
+        setpoints: an (N, INPUT_SIZE) input table (system_layout.INPUT_FIELDS, the
+        orientation a quaternion (x, y, z, w) in the first four of its field), or the
+        arguments of ``solve_batch`` (positions, orientations, twists, accels[, wrenches[,
+        gravity]]); params: parameter set names (inertial_parameters: payload, links,
+        friction, drive; with drive Y gives the motor currents, the power flow's direction
+        from ``forces`` (N, 6) or else the model's forces).  Returns a
+        ``dynamics_regressor.Regressor``: row 6·i + j is setpoint i, leg j; π =
+        inertial_parameters.parameter_vector(model, params).  Threads as solve_batch.
+        """
+        return dynamics_regressor.regressor(self.model, self._model_arrays, self._new_stream,
+                                            self._raise, setpoints, params, self.gravity,
+                                            forces=forces, threads=threads)
 
 
 def warm_up(model: Model | None = None):
