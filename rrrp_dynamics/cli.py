@@ -43,6 +43,7 @@ from . import demo as demo_tool
 from . import kernel_cache
 from . import plot as plot_tool
 from . import setpoints
+from .cli_motion import add_motion_commands
 from .cli_regressor import add_regressor_commands
 from .cli_twin import add_twin_commands
 from .csv_io import INPUT_COLUMNS, InputFileError, OUTPUT_COLUMNS, write_forces_csv
@@ -119,6 +120,7 @@ def build_parser() -> argparse.ArgumentParser:
     compile_kernels.set_defaults(run=run_compile)
     add_twin_commands(sub)
     add_regressor_commands(sub)
+    add_motion_commands(sub)
     return parser
 
 

@@ -535,6 +535,17 @@ class ForwardKinematics:
         """
         return self._run(q4, qd4, qdd4, True, None)
 
+    def check_stroke(self, q4):
+        """Raise the error of the first sample of q4 (N, 6) outside the stroke, if any."""
+        q4 = np.asarray(q4, dtype=float)
+        low, high = self.model.stroke
+        outside = np.flatnonzero(~np.all((q4 >= low) & (q4 <= high), axis=1))
+        if len(outside):
+            sample = int(outside[0])
+            leg = int(np.flatnonzero(~((q4[sample] >= low) & (q4[sample] <= high)))[0])
+            self.info[0], self.info[1], self.info[3] = sample, q4[sample, leg], leg
+            self._raise(FK_STROKE_LIMIT, q4)
+
     def _raise(self, status, q4):
         info = self.info
         sample, figure, iterations = int(info[0]), float(info[1]), int(info[2])

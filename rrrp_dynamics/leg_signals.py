@@ -6,7 +6,8 @@ legs (``leg<j>_joint4`` of joint_states: the leg length − U_b − U_p, m), sam
 rate, into a setpoint table in ``solve``'s input columns (csv_io.INPUT_COLUMNS, no applied
 wrench):
 
-1. the time is checked: finite, strictly increasing, one fixed step (to 1e-6 of it);
+1. the time is checked: finite, strictly increasing, one fixed step (to 1e-6 of it); the
+   measured q4 inside the stroke;
 2. q4 is low-passed without phase (scipy.signal.sosfiltfilt, a Butterworth of
    FILTER_ORDER, cut-off ``cutoff_hz``, default DEFAULT_CUTOFF_HZ); the ends are extended
    first by a cubic fitted to the first and last EDGE_FIT_SECONDS (EDGE_PAD_SECONDS each
@@ -127,10 +128,11 @@ def setpoints_from_leg_positions(model: Model, t, q4, cutoff_hz: float | None = 
     if len(bad):
         raise LegSignalError(f'q4: sample {int(bad[0])} (t = {t[bad[0]]:.9g} s) is not finite: '
                              f'{q4[bad[0]].tolist()}')
+    forward = forward or ForwardKinematics(model)
+    forward.check_stroke(q4)                 # the measurements themselves, before the filter
     filtered = low_pass(q4, step, cutoff_hz)
     qd4 = np.gradient(filtered, step, axis=0, edge_order=2)
     qdd4 = np.gradient(qd4, step, axis=0, edge_order=2)
-    forward = forward or ForwardKinematics(model)
     positions, rotations, twists, accels = forward.motion_stream(filtered, qd4, qdd4)
     table = np.zeros((len(t), len(INPUT_COLUMNS)))
     table[:, 0] = t

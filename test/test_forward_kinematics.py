@@ -8,6 +8,8 @@ and accelerations of a known motion.
 import numpy as np
 import pytest
 
+from rrrp_dynamics.cli import main
+from rrrp_dynamics.csv_io import INPUT_COLUMNS, read_setpoint_table
 from rrrp_dynamics.forward_kinematics import (ForwardKinematics, ForwardKinematicsError,
                                               quaternions_w_first)
 from rrrp_dynamics.kinematics import LegKinematics
@@ -215,3 +217,57 @@ def test_bad_time_or_samples_are_refused_naming_the_sample(spiral_data, defect, 
         q4[5, 2] = np.nan
     with pytest.raises(LegSignalError, match=message):
         setpoints_from_leg_positions(MODEL, t, q4)
+
+
+# ----- rrrp-dynamics fk -------------------------------------------------------------------
+def write_legs(path, t, q4, rates=None):
+    header = 't,' + ','.join(f'q4_{j}' for j in range(1, 7))
+    columns = [t[:, None], q4]
+    if rates is not None:
+        header += ',' + ','.join(f'qd4_{j}' for j in range(1, 7))
+        header += ',' + ','.join(f'qdd4_{j}' for j in range(1, 7))
+        columns += list(rates)
+    np.savetxt(path, np.hstack(columns), delimiter=',', header=header, comments='',
+               fmt='%.17g')
+
+
+def test_the_fk_command_writes_solves_input(tmp_path, spiral_data, capsys):
+    t, q4, states = spiral_data
+    legs, poses = tmp_path / 'legs.csv', tmp_path / 'poses.csv'
+    write_legs(legs, t[:1000], q4[:1000])
+    assert main(['fk', '--input', str(legs), '--output', str(poses), '--no-filter']) == 0
+    assert 'without a filter' in capsys.readouterr().out
+    table, _ = read_setpoint_table(poses)
+    assert table.shape == (1000, len(INPUT_COLUMNS))
+    assert np.abs(table[:, 1:4] - [s.position for s in states[:1000]]).max() <= 1e-12
+    assert main(['solve', '--input', str(poses), '--output', str(tmp_path / 'f.csv')]) == 0
+
+
+def test_the_fk_command_takes_the_rates_given(tmp_path, fk):
+    ik = LegKinematics(MODEL)
+    motion = SinusoidalMotion.random(np.random.default_rng(2))
+    t = np.arange(0.0, 0.5, 0.01)
+    states = [motion.state(x) for x in t]
+    rows = [ik.motion(s.position, s.rotation, s.twist, s.accel) for s in states]
+    rates = (np.array([r.qd[:, 3] for r in rows]), np.array([r.qdd[:, 3] for r in rows]))
+    legs, poses = tmp_path / 'legs.csv', tmp_path / 'poses.csv'
+    write_legs(legs, t, np.array([r.q[:, 3] for r in rows]), rates)
+    assert main(['fk', '--input', str(legs), '--output', str(poses)]) == 0
+    table, _ = read_setpoint_table(poses)
+    accel_scale = np.abs([s.accel for s in states]).max()
+    assert np.abs(table[:, 14:20] - [s.accel for s in states]).max() <= 1e-10 * accel_scale
+
+
+def test_the_fk_command_names_the_line_of_a_bad_sample(tmp_path, spiral_data, capsys):
+    t, q4, _ = spiral_data
+    legs, poses = tmp_path / 'legs.csv', tmp_path / 'poses.csv'
+    bad = q4[:100].copy()
+    bad[40, 2] = 0.3
+    write_legs(legs, t[:100], bad)
+    assert main(['fk', '--input', str(legs), '--output', str(poses)]) == 1
+    err = capsys.readouterr().err
+    assert f'{legs}:42:' in err and 'sample 40' in err and 'stroke' in err
+    assert not poses.exists()
+    legs.write_text('t,q4_1,q4_2\n0,0.2,0.2\n', encoding='utf-8')
+    assert main(['fk', '--input', str(legs), '--output', str(poses)]) == 1
+    assert 'missing column(s) q4_3' in capsys.readouterr().err

@@ -44,7 +44,11 @@ def test_no_hand_written_signature_strings():
                     and id(node) not in docstrings):
                 assert not SIGNATURE_STRING.search(node.value), (name, node.value)
     assert SIGNATURE_STRING.search("'int64(float64[:, ::1], int64)'")
-    assert len(ENTRIES) == 5
+    import rrrp_dynamics.cli  # noqa: F401  (every module, so every entry kernel is defined)
+    decorated = sum(len(re.findall(r'^@(?:kernel_cache\.)?entry\(', (PACKAGE / f'{name}.py')
+                                   .read_text(encoding='utf-8'), re.M))
+                    for name in KERNEL_MODULES)
+    assert len(ENTRIES) == decorated >= 6
     for kernel in ENTRIES:
         assert isinstance(kernel.signature, numba.core.typing.templates.Signature), kernel
 

@@ -24,14 +24,15 @@ LAYERS = {'csv_io': 1, 'rosbag_io': 1, 'leg_signals': 1.5,
           'plot': 2, 'demo': 2, 'node': 2, 'executor': 2,
           'node_parameters': 2, 'node_main': 2,
           'describe': 2, 'plant': 2, 'simulate': 2,
-          'cli': 3, 'cli_twin': 3, 'cli_regressor': 3}
+          'cli': 3, 'cli_twin': 3, 'cli_regressor': 3, 'cli_motion': 3,
+          'excite': 2}
 SAME_LAYER = {'live_replay': {'replay', 'readiness'},
               'demo': {'input_bags', 'replay', 'live_replay', 'readiness', 'plot'},
               'node': {'executor', 'node_parameters', 'node_main'},
               'node_main': {'node', 'node_parameters', 'executor'},
               'rosbag_io': set(), 'csv_io': set(),
               'plant': {'describe'}, 'simulate': {'plant'},
-              'cli': {'cli_twin', 'cli_regressor'}}
+              'cli': {'cli_twin', 'cli_regressor', 'cli_motion'}}
 #: Imports inside a function that re-export a name of a module importing this one (made on
 #: first use, so no circle at load): the circle check leaves these edges out, and
 #: test_lazy_reexports_load_in_either_order checks they work.
