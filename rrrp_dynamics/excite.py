@@ -261,7 +261,7 @@ def design(model: Model, duration: float, params=('payload',), rate: float = 100
                  options={'maxfev': 100000, 'xatol': 1e-4, 'fatol': 1e-6, 'adaptive': True})
     except _OutOfTime:
         pass
-    times = np.arange(0.0, duration + 0.5 / rate, 1.0 / rate)
+    times = np.arange(int(round(duration * rate)) + 1) / rate     # k / rate: exact ends
     direction = best['x']
     scale = _largest_scale(lambda s: violation(dynamics, table_of(s * direction, times),
                                                limits), steps=8)

@@ -19,10 +19,10 @@ wrench):
    twist J⁻¹·q̇4 and the acceleration J⁻¹·(q̈4 − q̈4⁰) (forward_kinematics).
 
 The default cut-off, 10 Hz: an identification trajectory (``excite``: harmonics up to
-excite.DEFAULT_MAX_FREQUENCY) and the paper's spiral lie far below it, where a 4th-order
-Butterworth applied forward and backward changes nothing that matters (|H|² = 1 −
-(f/f_c)⁸: 2.6e-6 at 2 Hz), while the noise of a 1 µm encoder, differentiated twice, is
-cut to a small fraction of the accelerations (doc/forward_kinematics.md gives the figures).
+excite.DEFAULT_MAX_FREQUENCY, 1 Hz) and the paper's spiral (0.16 Hz) lie far below it,
+where a 4th-order Butterworth applied forward and backward changes nothing that matters
+(|H|² = 1 − (f/f_c)⁸: 1e-8 at 1 Hz), while the noise of a 1 µm encoder, differentiated
+twice, grows with the cut-off squared (doc/forward_kinematics.md gives the figures).
 
 A tool of the core (no ROS): imports ``csv_io`` (the columns), ``forward_kinematics``,
 ``model``, ``rotation``; numpy, scipy.
