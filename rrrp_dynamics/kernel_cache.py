@@ -50,7 +50,7 @@ PACKAGE_DIR = Path(__file__).resolve().parent
 #: The modules whose code is compiled into the kernels (or shapes them: this one, the
 #: kernels' argument types).
 KERNEL_MODULES = ('rotation', 'model', 'system_layout', 'kernel_state', 'kinematics',
-                  'newton_euler', 'regressor', 'kernel_cache', 'forward_kinematics')
+                  'newton_euler', 'regressor', 'kernel_cache', 'forward_kernels')
 #: numba's options of every kernel.  Not numba's own cache: it keys a function by its own
 #: file alone, so it would keep code inlined from a file edited since; the entry kernels are
 #: cached whole (``entry``).
