@@ -93,7 +93,7 @@ def window(t, duration: float, fade: float):
     falling = np.clip((duration - t) / fade, 0.0, 1.0)
     values, rates, accels = [], [], []
     for s, sign in ((rising, 1.0), (falling, -1.0)):
-        values.append(s ** 3 * (10 - 15 * s + 6 * s * s))
+        values.append(s ** 3 * (10 + s * (6 * s - 15)))
         inside = (s > 0) & (s < 1)
         rates.append(np.where(inside, sign * 30 * s * s * (1 - s) ** 2 / fade, 0.0))
         accels.append(np.where(inside, 60 * s * (1 - s) * (1 - 2 * s) / fade ** 2, 0.0))

@@ -17,9 +17,10 @@ against home's on every sample.  Rates: twist = J⁻¹·q̇4; acceleration from 
 where q̈4⁰ is what the IK gives for q̈4 at this pose and twist with zero acceleration (the
 J̇ term: ``setpoint_kinematics`` with the motion).
 
-Errors are ``ForwardKinematicsError`` (a KinematicsError) naming the sample, the reason and
-the figures: ``stroke_limit`` (a measured q4 outside the stroke), ``fk_not_converged``
-(no pose of these leg positions within FK_MAX_ITERATIONS: past the workspace),
+Errors are ``ForwardKinematicsError`` (a ValueError, not a setpoint's) naming the sample,
+the reason and the figures: ``stroke_limit`` (a measured q4 outside the stroke),
+``fk_not_converged`` (no pose of these leg positions within FK_MAX_ITERATIONS: past the
+workspace),
 ``platform_singularity`` (the actuator Jacobian's condition number beyond
 kinematics.SINGULARITY_CONDITION, or another assembly mode than home's), and the IK's own
 reasons where the motion of a solved pose fails.
@@ -33,7 +34,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .errors import KinematicsError
+from .errors import KinematicsError, RrrpError
 from .forward_kernels import (actuator_jacobian, FK_INFO_SIZE, FK_MOTION_FAILED,
                               FK_NOT_CONVERGED, FK_OK, FK_OTHER_BRANCH, FK_SINGULAR,
                               FK_START_FAILED, FK_STROKE_LIMIT, forward_stream)
@@ -46,12 +47,18 @@ from .model import Model, N_LEGS
 FK_REASONS = ('stroke_limit', 'fk_not_converged', 'platform_singularity')
 
 
-class ForwardKinematicsError(KinematicsError):
-    """No platform pose for a sample of leg positions; ``sample`` is its 0-based index."""
+class ForwardKinematicsError(RrrpError):
+    """
+    No platform pose for a sample of leg positions; ``sample`` is its 0-based index.
+
+    Like a KinematicsError it has a ``reason`` (FK_REASONS, or the IK's where the motion of
+    a solved pose fails) and ``leg`` (1-based, None: not leg-specific); it is an error of
+    measured data, never a setpoint's reject reason (not a SetpointError).
+    """
 
     def __init__(self, message: str, reason: str, sample: int, leg: int | None = None):
-        self.sample = sample
-        super().__init__(message, reason, leg)
+        self.reason, self.sample, self.leg = reason, sample, leg
+        super().__init__(message)
 
 
 # ----- Python ---------------------------------------------------------------------------

@@ -26,8 +26,9 @@ from rrrp_dynamics import cdr, cdr_fallback, cli, contract, replay, rosbag_io  #
 from rrrp_dynamics.dynamics import InverseDynamics, JOINT_NUMBERS  # noqa: E402
 
 PACKAGE = Path(__file__).resolve().parent.parent / 'rrrp_dynamics'
-#: Error classes whose ``reason`` is not a setpoint's (start-up, the base class).
-NOT_SETPOINT_ERRORS = {'RrrpError', 'ModelError'}
+#: Error classes whose ``reason`` is not a setpoint's (start-up, the base class, measured
+#: leg positions without a pose: forward_kinematics, which the node never runs).
+NOT_SETPOINT_ERRORS = {'RrrpError', 'ModelError', 'ForwardKinematicsError'}
 #: Calls whose first string argument (after a stamp) is a reason: the stream's and the
 #: node's, and the counters' (counters.StreamCounters).
 REJECT_CALLS = {'_reject', '_reject_trajectory', '_note_rejected', 'reject',
