@@ -9,7 +9,7 @@ STAMP := $(VENV)/.installed-stamp
 export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 export ROS_DOMAIN_ID ?= 42
 
-.PHONY: venv kernels demo test ros-test bench colcon clean
+.PHONY: venv kernels demo sim test ros-test bench colcon clean
 
 $(STAMP): setup.py setup.cfg package.xml
 	$(PYTHON) -m venv $(VENV)
@@ -28,6 +28,15 @@ kernels: $(STAMP)
 demo: kernels
 	$(BIN)/rrrp-dynamics demo --out demo_output
 	$(BIN)/rrrp-dynamics simulate --condition 3 --speed 4 --out demo_output/twin
+
+# The closed loop over ROS (doc/twin.md): condition 3 at speed 4 through hexapod_sim_node,
+# inverse_dynamics_node, the example controller and the setpoint player, in lock-step; the
+# error table of `simulate`, what the sim counted, and the difference from the offline loop.
+# SIM_MODE=real_time: the sim on the wall clock at 1 kHz instead.
+SIM_MODE ?= lock_step
+sim: kernels
+	$(BIN)/rrrp-dynamics simulate --loop ros --mode $(SIM_MODE) --condition 3 --speed 4 \
+		--out sim_output
 
 test: kernels
 	$(BIN)/python -m pytest -q test
@@ -48,4 +57,4 @@ colcon: $(STAMP)
 	. $(BIN)/activate && colcon build --packages-select rrrp_dynamics
 
 clean:
-	rm -rf build install log demo_output .pytest_cache
+	rm -rf build install log demo_output sim_output .pytest_cache

@@ -22,6 +22,13 @@
   <exec_depend>python3-numba</exec_depend>
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>
+  <!-- The twin over ROS (hexapod_sim_node) and display.launch.py: the sim time, the
+       robot description drawn from joint_states, RViz with share/rrrp_dynamics/rviz. -->
+  <exec_depend>rosgraph_msgs</exec_depend>
+  <exec_depend>robot_state_publisher</exec_depend>
+  <exec_depend>rviz2</exec_depend>
+  <!-- The twin (plant, simulate, hexapod_sim_node): MuJoCo has no rosdep key: pip install
+       mujoco (the package's sim extra); its tests skip without it, saying so. -->
   <!-- rrrp-dynamics plot and demo. -->
   <exec_depend>python3-matplotlib</exec_depend>
   <!-- The bag tools (make-bag, replay, compare, demo) also need rosbags, which has no rosdep

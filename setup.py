@@ -16,6 +16,7 @@ ROS_WHEELS = [
     'ros-jazzy-sensor-msgs',
     'ros-jazzy-diagnostic-msgs',
     'ros-jazzy-trajectory-msgs',
+    'ros-jazzy-rosgraph-msgs',          # /clock of hexapod_sim_node (rclpy's own needs it too)
     'ros-jazzy-rmw-fastrtps-cpp',
     'ros-jazzy-ament-index-python',
 ]
@@ -64,6 +65,7 @@ setup(
         ('share/' + package_name + '/config', glob('config/*.yaml')),
         ('share/' + package_name + '/launch', glob('launch/*.launch.py')),
         ('share/' + package_name + '/urdf', glob('urdf/*.urdf')),
+        ('share/' + package_name + '/rviz', glob('rviz/*.rviz')),
     ],
     install_requires=['setuptools', 'numpy', 'scipy', 'pyyaml', 'numba'],
     extras_require={
@@ -83,6 +85,9 @@ setup(
         'console_scripts': [
             'rrrp-dynamics = rrrp_dynamics.cli:main',
             'inverse_dynamics_node = rrrp_dynamics.node_main:main',
+            'hexapod_sim_node = rrrp_dynamics.sim_node:main',
+            'hexapod_sim_controller = rrrp_dynamics.sim_controller:main',
+            'setpoint_player = rrrp_dynamics.sim_player:main',
         ],
     },
 )

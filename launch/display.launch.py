@@ -11,7 +11,9 @@ URDF's joint names); robot_state_publisher turns them into the TF tree of the op
 where each leg's tip lands on the platform's P_j.  The URDF is the one the package installs
 (``rrrp-dynamics describe --format urdf`` of the paper model); for another model file, write
 its URDF with ``describe --model`` and pass both.  Needs the ROS packages
-robot_state_publisher (and rviz2 for ``rviz:=true``).
+robot_state_publisher (and rviz2 for ``rviz:=true``, with the installed
+``share/rrrp_dynamics/rviz/hexapod.rviz``: the robot model, and the twin's platform_pose when
+sim.launch.py runs beside).
 """
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument, IncludeLaunchDescription, OpaqueFunction
@@ -50,6 +52,11 @@ def generate_launch_description():
                               description="The node's model YAML file (default: its params "
                                           "file's, else the paper model)."),
         DeclareLaunchArgument('rviz', default_value='false', description='Also start rviz2.'),
+        DeclareLaunchArgument('rviz_config',
+                              default_value=PathJoinSubstitution([share, 'rviz',
+                                                                  'hexapod.rviz']),
+                              description="rviz2's configuration (the robot model, the "
+                                          "twin's platform_pose)."),
     ]
     node = IncludeLaunchDescription(
         PythonLaunchDescriptionSource(PathJoinSubstitution(
@@ -57,6 +64,8 @@ def generate_launch_description():
         launch_arguments={'namespace': LaunchConfiguration('namespace'),
                           'model_file': LaunchConfiguration('model_file')}.items())
     rviz = Node(package='rviz2', executable='rviz2', output='screen',
+                arguments=['-d', LaunchConfiguration('rviz_config')],
+                namespace=LaunchConfiguration('namespace'),
                 condition=IfCondition(LaunchConfiguration('rviz')))
     return LaunchDescription([*arguments, node, OpaqueFunction(function=_state_publisher),
                               rviz])

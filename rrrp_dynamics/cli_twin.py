@@ -50,6 +50,8 @@ def add_twin_commands(sub):
                                                '(default pd,pd+ff)')
     simulate.add_argument('--rate', type=_positive_float, default=1000.0, metavar='HZ',
                           help='control rate (default 1000)')
+    simulate.add_argument('--duration', type=float, default=0.0, metavar='S',
+                          help='only the first S seconds of the trajectory (default: all)')
     simulate.add_argument('--delay', type=_whole_number, default=0, metavar='N',
                           help='delay the feedforward (only) by N control periods')
     simulate.add_argument('--start', choices=('trajectory', 'rest'), default='trajectory',
@@ -66,6 +68,13 @@ def add_twin_commands(sub):
     simulate.add_argument('--out', type=Path, default=Path('simulate_output'),
                           help='directory for the CSV, the plot and the picture')
     simulate.add_argument('--json', type=Path, help='also write the errors as JSON here')
+    simulate.add_argument('--loop', choices=('offline', 'ros'), default='offline',
+                          help='offline (default: the twin and the controller in this '
+                               'process) or ros: the four nodes of sim.launch.py as '
+                               'processes (hexapod_sim_node, inverse_dynamics_node, the '
+                               'controller, the setpoint player), compared with offline')
+    simulate.add_argument('--mode', choices=('lock_step', 'real_time'), default='lock_step',
+                          help="--loop ros: the sim's mode (default lock_step)")
     simulate.set_defaults(run=run_simulate)
 
 
@@ -116,16 +125,11 @@ def run_describe(args) -> int:
 
 def run_simulate(args) -> int:
     model = load_model(args.model) if args.model else default_model()
-    gravity = model.gravity
     try:
-        if args.trajectory == 'paper':
-            setpoints = simulate_tool.paper_setpoints(args.condition, args.rate, args.speed,
-                                                      model.home_height, gravity)
-            what = f"the paper's condition {args.condition}"
-        else:
-            setpoints = simulate_tool.csv_setpoints(Path(args.trajectory), args.rate,
-                                                    args.speed, gravity)
-            what = args.trajectory
+        setpoints = simulate_tool.trajectory_setpoints(model, args.trajectory, args.condition,
+                                                       args.rate, args.speed, args.duration)
+        what = (f"the paper's condition {args.condition}" if args.trajectory == 'paper'
+                else args.trajectory)
         kp, kd = simulate_tool.leg_gains(model, args.bandwidth)
         print(f'simulate: {what} at speed {args.speed:g}, {len(setpoints.t)} ticks at '
               f'{args.rate:g} Hz; leg PD k_p {kp:.4g} N/m, k_d {kd:.4g} N s/m '
@@ -133,20 +137,45 @@ def run_simulate(args) -> int:
               + ('started on the trajectory' if args.start == 'trajectory'
                  else 'started AT REST at the first pose (a transient)'))
         args.out.mkdir(parents=True, exist_ok=True)
+        if args.loop == 'ros' and (args.delay or args.start != 'trajectory'):
+            print('rrrp-dynamics: error: --loop ros: no --delay, no --start rest',
+                  file=sys.stderr)
+            return 2
         runs = simulate_tool.run_simulation(
             model, setpoints, args.controller, delay=args.delay, start=args.start,
             bandwidth=args.bandwidth, dt=args.dt, integrator=args.integrator,
-            picture=args.out / 'twin.png')
-    except simulate_tool.SimulationError as err:
+            picture=args.out / 'twin.png' if args.loop == 'offline' else None)
+        if args.loop == 'ros':
+            runs = _run_over_ros(args, model, setpoints, runs)
+    except (simulate_tool.SimulationError, simulate_tool.ControlError) as err:
         print(f'rrrp-dynamics: error: {err}', file=sys.stderr)
         return 1
     print('\n'.join(simulate_tool.report_lines(runs, setpoints)))
+    if any(len(run.orientation_error) != len(setpoints.t) for run in runs):
+        print('simulate: periods missing from the record: no CSV and no plot')
+        return 0
     simulate_tool.write_csv(args.out / 'simulate.csv', runs, setpoints)
     simulate_tool.plot_errors(args.out / 'tracking_errors.png', runs, setpoints,
-                              f'{what}, speed {args.speed:g}, delay {args.delay}')
+                              f'{what}, speed {args.speed:g}, delay {args.delay}'
+                              + (f', ROS loop {args.mode}' if args.loop == 'ros' else ''))
     if args.json:
         args.json.write_text(json.dumps(simulate_tool.summaries(runs), indent=2) + '\n',
                              encoding='utf-8')
     print(f'wrote {args.out}/simulate.csv, tracking_errors.png'
           + (', twin.png' if (args.out / 'twin.png').exists() else ''))
     return 0
+
+
+def _run_over_ros(args, model, setpoints, offline_runs):
+    """Run the controllers through the ROS loop; print what was lost and the difference."""
+    from . import sim_run
+
+    print(f'simulate: the ROS loop, {args.mode}: hexapod_sim_node, inverse_dynamics_node, '
+          f'hexapod_sim_controller, setpoint_player (logs in {args.out}/ros_logs)')
+    loops = sim_run.run_over_ros(
+        model, setpoints, args.controller, args.out, mode=args.mode, rate=args.rate,
+        trajectory=args.trajectory, condition=args.condition, speed=args.speed,
+        duration=args.duration, model_file=args.model, bandwidth=args.bandwidth, dt=args.dt,
+        integrator=args.integrator)
+    print('\n'.join(sim_run.loss_lines(loops) + sim_run.difference_lines(loops, offline_runs)))
+    return [loop.run for loop in loops]

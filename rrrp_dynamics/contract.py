@@ -45,6 +45,7 @@ FLOAT64_MULTI_ARRAY = 'std_msgs/msg/Float64MultiArray'
 JOINT_STATE = 'sensor_msgs/msg/JointState'
 JOINT_TRAJECTORY = 'trajectory_msgs/msg/JointTrajectory'
 DIAGNOSTIC_ARRAY = 'diagnostic_msgs/msg/DiagnosticArray'
+CLOCK_MESSAGE = 'rosgraph_msgs/msg/Clock'
 
 
 @dataclass(frozen=True)
@@ -158,3 +159,32 @@ SUPERSEDED = 'superseded'
 WORKER_REASONS = (SUPERSEDED,)
 #: Every reason a trajectory is rejected for: ``trajectory_rejected.<reason>``.
 TRAJECTORY_REJECT_REASONS = TRAJECTORY_REASONS + REJECT_REASONS + WORKER_REASONS
+
+
+# ----- the closed loop over ROS (issue 21): the twin's node, the example controller, the player
+SIM_NODE_NAME = 'hexapod_sim_node'
+CONTROLLER_NODE_NAME = 'hexapod_sim_controller'
+PLAYER_NODE_NAME = 'setpoint_player'
+#: The sim's input: six leg forces (N) in leg order, data only (forward_command_controller's
+#: convention), held until the next one.
+COMMANDS = Topic('commands', FLOAT64_MULTI_ARRAY)
+#: The sim's ground truth: the pose of P in B (frame BASE_FRAME), stamped with the sim time.
+PLATFORM_POSE = Topic('platform_pose', POSE_STAMPED)
+#: The sim time, published by the sim when its use_sim_time is true.
+CLOCK = Topic('/clock', CLOCK_MESSAGE)
+#: The sim's modes: lock_step (one period per command: deterministic), real_time (the wall
+#: clock steps it; the newest command is applied).
+SIM_MODES = ('lock_step', 'real_time')
+#: The joint of each leg that the sim's joint_states carries an effort for (the actuator).
+ACTUATED_JOINT = 4
+ACTUATED_JOINT_NAMES = tuple(f'leg{j}_joint{ACTUATED_JOINT}' for j in range(1, N_LEGS + 1))
+#: Why the sim refuses a command (the force stays what it was): ``refused.<reason>``.
+COMMAND_REASONS = ('wrong_length', 'non_finite')
+#: The sim's counts (its /diagnostics values, besides refused.<reason>): steps (periods
+#: stepped), commands (received), held (a period stepped with a command of an earlier
+#: period: the controller was late), stale (a period stepped with zero force: no command
+#: younger than command_timeout), overruns (a period started more than one period late),
+#: resent (lock-step: a state published again while waiting for its command), wrenches
+#: (external_wrench received), wrench_refused (wrong frame or not finite).
+SIM_COUNTS = ('steps', 'commands', 'held', 'stale', 'overruns', 'resent', 'wrenches',
+              'wrench_refused')

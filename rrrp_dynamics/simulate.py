@@ -6,7 +6,8 @@ setpoint CSV stepping by exactly one control period) with each controller asked 
 
 - ``pd``: leg-space PD on q4 about the leg IK of the setpoint (q4 and q̇4 of
   ``InverseDynamics.solve``), gains from a bandwidth ω = 2π·f and the leg's reflected mass
-  m_r (``leg_gains``): k_p = m_r·ω², k_d = 2ζ·m_r·ω, ζ = 1;
+  m_r (``leg_gains``): k_p = m_r·ω², k_d = 2ζ·m_r·ω, ζ = 1 (``leg_control``: the one
+  law, which the ROS loop's controller node runs too);
 - ``pd+ff``: that PD plus the actuator forces of ``InverseDynamics.solve`` on the setpoint
   (``delay`` control periods late when asked: the feedforward only);
 - ``ff``: the feedforward alone (it drifts: nothing corrects the twin's small errors).
@@ -20,7 +21,8 @@ error (mm), its orientation error (the angle of R_ref^T·R, mrad) and the legs' 
 (µm).  ``--speed S`` maps the trajectory's t → t/S (twist × S, acceleration × S²).
 
 Tool (no ROS): imports ``plant``, ``describe``, ``dynamics``, ``csv_io``, ``errors``,
-``model``, ``rotation``, ``trajectory``; mujoco (``plant``) and matplotlib (the plot).
+``leg_control``, ``model``, ``rotation``, ``trajectory``; mujoco (``plant``) and
+matplotlib (the plot).
 """
 from __future__ import annotations
 
@@ -33,6 +35,8 @@ import numpy as np
 from .csv_io import read_setpoint_table
 from .dynamics import InverseDynamics
 from .errors import InputError, KinematicsError, SolverError
+from .leg_control import (BANDWIDTH, ControlError, DAMPING_RATIO,  # noqa: F401 (re-exported)
+                          leg_command, leg_gains, reflected_mass)
 from .model import Model
 from .plant import Plant, PlantError
 from .rotation import quaternion_to_matrix
@@ -40,8 +44,6 @@ from .trajectory import paper_condition
 
 CONTROLLERS = ('pd', 'pd+ff', 'ff')
 DEFAULT_CONTROLLERS = ('pd', 'pd+ff')
-BANDWIDTH = 20.0          # Hz, of the leg PD
-DAMPING_RATIO = 1.0
 PAPER_DURATION = 3.0      # s, the paper's trajectory (spec §6)
 SUMMARY_KEYS = ('rms_position_mm', 'max_position_mm', 'rms_orientation_mrad',
                 'max_orientation_mrad', 'rms_leg_um')
@@ -96,6 +98,38 @@ def csv_setpoints(path, rate: float, speed: float = 1.0, gravity=(0.0, 0.0, -9.8
                    np.asarray(gravity, float))
 
 
+def trajectory_setpoints(model: Model, trajectory='paper', condition: int = 3,
+                         rate: float = 1000.0, speed: float = 1.0, duration: float = 0.0
+                         ) -> Setpoints:
+    """
+    Return the setpoints of ``simulate`` and of the ROS loop's player.
+
+    The paper's condition or a CSV (``trajectory``), the first ``duration`` s of it (0: all),
+    with the model's gravity.
+    """
+    if trajectory == 'paper':
+        if condition not in (1, 2, 3):
+            raise SimulationError(f'condition must be 1, 2 or 3, got {condition!r}')
+        setpoints = paper_setpoints(condition, rate, speed, model.home_height, model.gravity)
+    else:
+        setpoints = csv_setpoints(trajectory, rate, speed, model.gravity)
+    if not (math.isfinite(duration) and duration >= 0):
+        raise SimulationError(f'--duration must be a number of seconds ≥ 0, got {duration!r}')
+    if duration > 0:
+        count = int(math.floor(duration * rate + 1e-9)) + 1
+        setpoints = first_ticks(setpoints, min(count, len(setpoints.t)))
+    return setpoints
+
+
+def first_ticks(setpoints: Setpoints, count: int) -> Setpoints:
+    """Return the first ``count`` (≥ 2) ticks of ``setpoints`` (a shorter run)."""
+    if count < 2:
+        raise SimulationError(f'a run needs at least two ticks, got {count}')
+    return Setpoints(setpoints.t[:count], setpoints.position[:count],
+                     setpoints.rotation[:count], setpoints.twist[:count],
+                     setpoints.accel[:count], setpoints.wrench[:count], setpoints.gravity)
+
+
 @dataclass
 class _State:
     position: np.ndarray
@@ -119,25 +153,6 @@ def _check_rate_speed(rate, speed):
         raise SimulationError(f'--speed must be a positive number, got {speed!r}')
 
 
-def reflected_mass(model: Model) -> float:
-    """
-    Return the mass a leg's actuator moves along its axis (kg), for the PD gains.
-
-    The push rod L4, the platform cross L5 and a sixth of the platform: what moves with
-    q4 when the other legs hold still, to first order (the rotor's inertia, with a drive,
-    is not in the MJCF).
-    """
-    return model.link('L4').mass + model.link('L5').mass + model.link('MP').mass / 6
-
-
-def leg_gains(model: Model, bandwidth: float = BANDWIDTH) -> tuple[float, float]:
-    """Return (k_p N/m, k_d N·s/m) of the leg PD: m_r·ω², 2ζ·m_r·ω with ω = 2π·bandwidth."""
-    if not (math.isfinite(bandwidth) and bandwidth > 0):
-        raise SimulationError(f'--bandwidth must be a positive number of Hz, got {bandwidth!r}')
-    omega, mass = 2 * math.pi * bandwidth, reflected_mass(model)
-    return mass * omega ** 2, 2 * DAMPING_RATIO * mass * omega
-
-
 @dataclass
 class Reference:
     """The legs' setpoints (leg IK of every tick) and the feedforward forces."""
@@ -157,6 +172,21 @@ def reference(dynamics: InverseDynamics, setpoints: Setpoints) -> Reference:
         when = f' at t = {setpoints.t[row]:.6g} s' if row is not None else ''
         raise SimulationError(f'the trajectory cannot be followed{when}: {err}') from None
     return Reference(batch.q, batch.qd, batch.actuator_forces)
+
+
+def assemble_at(plant: Plant, dynamics: InverseDynamics, position, rotation, twist=None
+                ) -> float:
+    """
+    Assemble the twin at a pose and twist: every leg joint from the IK, and its rates.
+
+    Return the welds' violation (m); a pose the machine cannot take is a SimulationError.
+    """
+    twist = np.zeros(6) if twist is None else np.asarray(twist, float)
+    try:
+        motion = dynamics.solve(position, rotation, twist, np.zeros(6)).motion
+    except (InputError, KinematicsError, SolverError) as err:
+        raise SimulationError(f'the twin cannot be assembled there: {err}') from None
+    return plant.assemble(motion.q, motion.qd, position, rotation, twist)
 
 
 @dataclass
@@ -199,7 +229,6 @@ def run_controller(plant: Plant, setpoints: Setpoints, ref: Reference, controlle
     if steps < 1 or abs(steps * plant.dt - period) > 1e-9 * period:
         raise SimulationError(f'the control period {period!r} s is not a whole number of the '
                               f"twin's steps of {plant.dt!r} s")
-    kp, kd = gains
     feedback, feedforward = controller.startswith('pd'), controller.endswith('ff')
     plant.reset()
     qd0 = ref.qd[0] if start == 'trajectory' else np.zeros_like(ref.qd[0])
@@ -212,13 +241,10 @@ def run_controller(plant: Plant, setpoints: Setpoints, ref: Reference, controlle
         q4, q4_rate = plant.leg_positions(), plant.leg_rates()
         position, rotation = plant.pose()
         position_error[k] = position - setpoints.position[k]
-        orientation_error[k] = _angle(setpoints.rotation[k].T @ rotation)
+        orientation_error[k] = rotation_angle(setpoints.rotation[k].T @ rotation)
         leg_error[k] = q4 - ref.q[k, :, 3]
-        force = np.zeros(6)
-        if feedback:
-            force += kp * (ref.q[k, :, 3] - q4) + kd * (ref.qd[k, :, 3] - q4_rate)
-        if feedforward:
-            force += ref.forces[max(k - delay, 0)]
+        force = leg_command(gains, ref.q[k, :, 3], ref.qd[k, :, 3], q4, q4_rate,
+                            ref.forces[max(k - delay, 0)] if feedforward else None, feedback)
         commands[k] = force
         if picture is not None and k == count // 2:
             rendering = time.perf_counter()
@@ -234,7 +260,7 @@ def run_controller(plant: Plant, setpoints: Setpoints, ref: Reference, controlle
                time.perf_counter() - began)
 
 
-def _angle(rotation) -> float:
+def rotation_angle(rotation) -> float:
     """Return the angle of a rotation matrix (rad), accurate for small angles too."""
     skew = np.array([rotation[2, 1] - rotation[1, 2], rotation[0, 2] - rotation[2, 0],
                      rotation[1, 0] - rotation[0, 1]])
@@ -255,7 +281,10 @@ def run_simulation(model: Model, setpoints: Setpoints, controllers=DEFAULT_CONTR
     """Run every controller on the twin of ``model`` (module docstring); return the runs."""
     if start not in ('trajectory', 'rest'):
         raise SimulationError(f"--start must be 'trajectory' or 'rest', got {start!r}")
-    gains = leg_gains(model, bandwidth)
+    try:
+        gains = leg_gains(model, bandwidth)
+    except ControlError as err:
+        raise SimulationError(str(err)) from None
     dynamics = InverseDynamics(model, formulation=formulation, gravity=setpoints.gravity)
     ref = reference(dynamics, setpoints)
     options = {key: value for key, value in (('dt', dt), ('integrator', integrator))
