@@ -7,7 +7,7 @@ runs of the suite on one machine (parallel worktrees, a benchmark beside the tes
 Used: 41 test_node, 43 test_bag, 44 test_demo, 45 test_fuzz_node, 46 test_robust_flood,
 47 test_drive_node, 48 test_setpoint_bags, 49 test_cdr, 50 test_robust_model_files,
 51 test_fuzz_parameters, 52 test_ros_way, 53 test_ros_tools, 54 test_readiness,
-55 test_kernel_cache.
+55 test_kernel_cache, 56 test_sim_node.
 """
 import os
 
