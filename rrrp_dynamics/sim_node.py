@@ -24,9 +24,11 @@ Every message of a period is stamped with its sim time t_k = k/rate.  Two modes:
   bags; with ``wait_for_wrench`` also only once the external_wrench stamped t_k (or later)
   has arrived.  While it waits it publishes the state again every ``resend_period`` s
   (counted ``resent``: a subscriber that was not matched yet gets it).
-- ``real_time``: a thread steps one period every 1/rate s of the wall clock with the
-  newest command; a command older than ``command_timeout`` (or none) is zero force,
-  counted ``stale``; a period with no new command since the last is counted ``held``.
+- ``real_time``: from the first command on (period 0 is published and waits for it, as
+  in lock-step), a thread steps one period every 1/rate s of the wall clock with the
+  newest command; a command older than ``command_timeout`` is zero force, counted
+  ``stale``; a period with no new command since the last is counted ``held``; a period
+  begun more than one period late is counted ``overruns``.
 
 Both start once a controller is there (``commands`` has a publisher, ``joint_states``
 ``wait_for_subscribers`` subscribers), at ``start_pose`` with ``start_twist`` (every leg
@@ -217,6 +219,10 @@ class HexapodSimNode(Node):
             return
         if self._mode == 'lock_step':
             self._lock_step()
+        elif self._started and self._thread is None:    # the first command: the clock runs
+            self._running = True
+            self._thread = threading.Thread(target=self._real_time, daemon=True)
+            self._thread.start()
 
     def _on_wrench(self, msg):
         w = msg.wrench
@@ -245,16 +251,11 @@ class HexapodSimNode(Node):
                 return
             self._started = True
             self.get_logger().info(f'controller there: {self._mode} from t = 0')
-            if self._mode == 'real_time':
-                self._running = True
-                self._thread = threading.Thread(target=self._real_time, daemon=True)
-                self._thread.start()
-            else:
-                with self._lock:
-                    self._new_command = False      # only a command after the state counts
-                    self._publish_state()
+            with self._lock:
+                self._new_command = False          # only a command after the state counts
+                self._publish_state()
             return
-        if self._mode == 'lock_step' and not self._finished:
+        if (self._mode == 'lock_step' or self._thread is None) and not self._finished:
             with self._lock:
                 if time.monotonic() - self._published_at > self._p['resend_period']:
                     self._counts['resent'] += 1
@@ -274,9 +275,7 @@ class HexapodSimNode(Node):
     def _real_time(self):
         period = 1.0 / self._p['rate']
         timeout = self._p['command_timeout']
-        deadline = time.monotonic()
-        with self._lock:
-            self._publish_state()
+        deadline = time.monotonic() - period     # the first period at once
         while self._running and not self._finished:
             deadline += period
             wait = deadline - time.monotonic()

@@ -174,20 +174,24 @@ def test_bad_commands_are_refused_counted_and_the_force_stays(context):
 
 
 def test_a_stale_command_is_zero_force_and_counted(context):
-    """Real time: one command, then none; after command_timeout the twin gets zero force."""
+    """Real time: one command (it starts the clock), then none: zero force after the timeout."""
     node = sim_node(context, '/stale', mode='real_time', rate=200.0, command_timeout=0.05,
                     duration=0.5)
     probe = Controller(context, '/stale')
     spun = Spun(context, node, probe.node)
     try:
-        rh.wait_until(lambda: node.counters()['steps'] > 0, 'the real-time loop to start')
+        rh.wait_until(lambda: probe.states, 'period 0 (waiting for the first command)')
+        assert node.counters()['steps'] == 0
         push = np.full(6, 5.0)
         probe.send(push)
         rh.wait_until(lambda: any(np.array_equal(efforts(m), push) for m in probe.states),
                       'the command applied')
         rh.wait_until(lambda: node.counters()['period'] >= 100, 'the end (0.5 s)')
         counts = node.counters()
-        assert counts['stale'] > 0 and counts['commands'] == 1
+        assert counts['commands'] == 1 and counts['steps'] == 100
+        # at 200 Hz, 50 ms of timeout: about 10 periods pushed, the rest stale (a slow
+        # machine starts periods late: fewer pushed)
+        assert 0 < counts['stale'] < 100 and counts['stale'] + counts['held'] == 99
         applied = [efforts(m) for m in probe.states]
         first = next(i for i, f in enumerate(applied) if np.array_equal(f, push))
         assert not np.any(applied[-1])                  # stale: zero force
