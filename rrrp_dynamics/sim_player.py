@@ -9,8 +9,10 @@ twist and the acceleration go out before the pose (sync_policy exact computes on
 
 With use_sim_time it follows the sim's ``/clock``: tick k goes out when the clock reaches
 t_k (the newest due tick, once: in lock-step every tick, as the sim waits for it), and
-only once its pose has a subscriber (else at the clock's next message: the sim publishes
-its state again while it waits).  Without sim time it plays on the wall clock.
+only once each of its four topics has its subscribers (``wrench_subscribers`` for the
+wrench; else at the clock's next message: the sim publishes its state again while it
+waits): a twist lost to a subscriber not matched yet would leave the node's exact sync
+waiting for good.  Without sim time it plays on the wall clock.
 
 Beside the node: imports rclpy and the messages, ``sim_ros``, ``simulate`` (the
 setpoints) and the core (``contract``, ``model``, ``rotation``).
@@ -41,6 +43,8 @@ PARAMETERS = {
     'duration': (0.0, 'Play only the first this many seconds (0: all).'),
     'model_file': ('', "Model YAML file ('' = the paper model): home height, gravity."),
     'base_frame': (BASE_FRAME, 'Frame id of the setpoints (B).'),
+    'wrench_subscribers': (1, 'Publish once external_wrench has this many subscribers (the '
+                              'node; and the sim, which applies the load).'),
     'qos_depth': (10, 'History depth of every topic (reliable, keep-last).'),
 }
 
@@ -65,6 +69,7 @@ class SetpointPlayer(Node):
         except (ModelError, SimulationError, OSError, ValueError) as err:
             raise StartupError(f'parameter trajectory: {err}') from None
         self._frame = p['base_frame']
+        self._wrench_subscribers = p['wrench_subscribers']
         self._rate = p['rate']
         self._period = 1.0 / p['rate']
         self._next = 0                          # the next tick to publish
@@ -96,7 +101,7 @@ class SetpointPlayer(Node):
 
     def _on_wall(self):
         now = time.monotonic()
-        if self._began is None and self._pubs['pose'].get_subscription_count():
+        if self._began is None and self._matched():
             self._began = now
         if self._began is not None:
             self._due(int((now - self._began) * NS))
@@ -109,7 +114,7 @@ class SetpointPlayer(Node):
             due += 1
         if due >= count or tick_ns(due, self._rate) > now_ns:
             return
-        if self._pubs['pose'].get_subscription_count() < 1:
+        if not self._matched():
             return                                   # not matched yet: at the next clock
         self.skipped += due - self._next
         self._publish(due)
@@ -117,6 +122,12 @@ class SetpointPlayer(Node):
         if self._next == count:
             self.get_logger().info(f'played all {count} setpoints ({self.skipped} passed '
                                    'over)')
+
+    def _matched(self) -> bool:
+        """Return whether every input has its subscribers (a lost twist would stall exact)."""
+        return all(pub.get_subscription_count() >= (self._wrench_subscribers
+                                                    if kind == 'wrench' else 1)
+                   for kind, pub in self._pubs.items())
 
     def _publish(self, k: int):
         s = self._setpoints

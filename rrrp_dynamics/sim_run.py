@@ -102,7 +102,7 @@ def loop_parameters(setpoints: simulate.Setpoints, controller: str = 'pd+ff', *,
                                'feedback': controller.startswith('pd')},
         PLAYER_NODE_NAME: {**model, 'trajectory': str(trajectory), 'condition': int(condition),
                            'speed': float(speed), 'rate': float(rate),
-                           'duration': float(duration)},
+                           'duration': float(duration), 'wrench_subscribers': 2},
     }
 
 
@@ -209,13 +209,14 @@ def run_controller_over_ros(setpoints, ref, controller: str, namespace: str, log
     """Run one controller through the four nodes; return its errors and the sim's counts."""
     import rclpy
     from rclpy.context import Context
+    from rclpy.signals import SignalHandlerOptions
 
     mode = options.get('mode', 'lock_step')
     if mode not in SIM_MODES:
         raise LoopError(f'--mode must be one of {", ".join(SIM_MODES)}, got {mode!r}')
     log_dir.mkdir(parents=True, exist_ok=True)
     context = Context()
-    rclpy.init(context=context)
+    rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)  # Ctrl-C stops
     recorder = _Recorder(context, namespace)
     processes, logs = {}, {}
     count = len(setpoints.t)
