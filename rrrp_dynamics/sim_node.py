@@ -300,7 +300,12 @@ class HexapodSimNode(Node):
                     self.get_logger().error(str(err))
                     self._finished = True
                     return
-                self._publish_state()
+                try:
+                    self._publish_state()
+                except Exception:   # noqa: BLE001 — Ctrl-C shut the context down: stop
+                    if self.context.ok():
+                        raise
+                    return
 
     def _step(self, force):
         """Advance one period with ``force`` and the newest wrench (the lock held)."""

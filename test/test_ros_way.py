@@ -224,6 +224,7 @@ ROSDEP_KEYS = {
     'builtin_interfaces': 'builtin_interfaces', 'rcl_interfaces': 'rcl_interfaces',
     'std_msgs': 'std_msgs', 'geometry_msgs': 'geometry_msgs', 'sensor_msgs': 'sensor_msgs',
     'diagnostic_msgs': 'diagnostic_msgs', 'trajectory_msgs': 'trajectory_msgs',
+    'rosgraph_msgs': 'rosgraph_msgs',      # /clock of hexapod_sim_node and the player
     'setuptools': None, 'rosbags': None,
     'mujoco': None, 'yourdfpy': None,      # the twin's (pip, the sim extra; imported lazily)
 }
