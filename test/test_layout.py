@@ -24,19 +24,13 @@ LAYERS = {'csv_io': 1, 'rosbag_io': 1,
           'plot': 2, 'demo': 2, 'node': 2, 'executor': 2,
           'node_parameters': 2, 'node_main': 2,
           'describe': 2, 'plant': 2, 'simulate': 2,
-          'sim_ros': 2, 'sim_node': 2, 'sim_controller': 2, 'sim_player': 2, 'sim_run': 2,
           'cli': 3, 'cli_twin': 3}
 SAME_LAYER = {'live_replay': {'replay', 'readiness'},
               'demo': {'input_bags', 'replay', 'live_replay', 'readiness', 'plot'},
               'node': {'executor', 'node_parameters', 'node_main'},
               'node_main': {'node', 'node_parameters', 'executor'},
               'rosbag_io': set(), 'csv_io': set(),
-              'plant': {'describe'}, 'simulate': {'plant'}, 'cli': {'cli_twin'},
-              'sim_ros': {'node_parameters'},
-              'sim_node': {'sim_ros', 'node_parameters', 'plant', 'simulate', 'describe'},
-              'sim_controller': {'sim_ros', 'node_parameters'},
-              'sim_player': {'sim_ros', 'node_parameters', 'simulate'},
-              'sim_run': {'simulate', 'readiness'}}
+              'plant': {'describe'}, 'simulate': {'plant'}, 'cli': {'cli_twin'}}
 #: Imports inside a function that re-export a name of a module importing this one (made on
 #: first use, so no circle at load): the circle check leaves these edges out, and
 #: test_lazy_reexports_load_in_either_order checks they work.
@@ -44,6 +38,15 @@ LAZY_REEXPORTS = {'setpoints': {'counters', 'outcomes', 'stream', 'stream_trajec
                   'node': {'node_main'}}
 ROS_PACKAGES = {'rclpy', 'rcl_interfaces', 'std_msgs', 'geometry_msgs', 'sensor_msgs',
                 'diagnostic_msgs', 'builtin_interfaces', 'trajectory_msgs'}
+#: The closed loop over ROS (issue 21): the sim's nodes beside the node, its run a tool.
+LAYERS.update({'sim_ros': 2, 'sim_node': 2, 'sim_controller': 2, 'sim_player': 2,
+               'sim_run': 2})
+SAME_LAYER.update({'sim_ros': {'node_parameters'},
+                   'sim_node': {'sim_ros', 'node_parameters', 'plant', 'simulate', 'describe'},
+                   'sim_controller': {'sim_ros', 'node_parameters'},
+                   'sim_player': {'sim_ros', 'node_parameters', 'simulate'},
+                   'sim_run': {'simulate', 'readiness'}})
+SIM_ROS_MODULES = ('sim_ros', 'sim_node', 'sim_controller', 'sim_player')
 
 
 def imports(path: Path) -> tuple[set, set]:
@@ -106,8 +109,8 @@ def test_no_import_circle():
 def test_only_the_node_modules_and_the_executor_import_ros_at_module_level():
     for path in PACKAGE.glob('*.py'):
         _, ros = imports(path)
-        assert path.stem in ('node', 'node_main', 'node_parameters', 'executor', 'sim_ros',
-                             'sim_node', 'sim_controller', 'sim_player') or not ros, \
+        assert path.stem in ('node', 'node_main', 'node_parameters', 'executor',
+                             *SIM_ROS_MODULES) or not ros, \
             f'{path.name} imports {sorted(ros)}'
 
 
