@@ -31,10 +31,12 @@ from . import simulate
 from .contract import (ACTUATED_JOINT_NAMES, CONTROLLER_NODE_NAME, DIAGNOSTICS, JOINT_STATES,
                        NS, PLATFORM_POSE, PLAYER_NODE_NAME, SIM_MODES, SIM_NODE_NAME)
 from .dynamics import InverseDynamics
-from .readiness import last_lines, NodeStartError, quote_tail, wait_for_ready_line
+from .readiness import (last_lines, NodeStartError, quote_tail, READY_TIMEOUT,
+                        wait_for_ready_line)
 from .rotation import matrix_to_quaternion, quaternion_to_matrix
 
-#: How long (s) a run may wait for its nodes' first state, and at most per period after it.
+#: How long (s) a run may wait for its first state once its nodes are ready, and at most per
+#: period after it (each node's ready line: readiness.READY_TIMEOUT, a first start compiles).
 START_TIMEOUT = 120.0
 PERIOD_TIMEOUT = 1.0
 
@@ -231,7 +233,7 @@ def run_controller_over_ros(setpoints, ref, controller: str, namespace: str, log
                                                    env=env)
         for name, process in processes.items():
             try:
-                wait_for_ready_line(logs[name], process, START_TIMEOUT)
+                wait_for_ready_line(logs[name], process, READY_TIMEOUT)
             except NodeStartError as err:
                 raise LoopError(f'{name} did not start: {err}') from None
 
