@@ -3,6 +3,7 @@ Show the machine: robot_state_publisher with the paper model's URDF beside the n
 
     ros2 launch rrrp_dynamics display.launch.py
     ros2 launch rrrp_dynamics display.launch.py rviz:=true
+    ros2 launch rrrp_dynamics display.launch.py rviz:=true with_node:=false  # by sim.launch
     ros2 launch rrrp_dynamics display.launch.py urdf_file:=/path/to/machine.urdf \
         model_file:=/path/to/model.yaml
 
@@ -52,6 +53,9 @@ def generate_launch_description():
                               description="The node's model YAML file (default: its params "
                                           "file's, else the paper model)."),
         DeclareLaunchArgument('rviz', default_value='false', description='Also start rviz2.'),
+        DeclareLaunchArgument('with_node', default_value='true',
+                              description='Start inverse_dynamics_node too (false beside '
+                                          'sim.launch.py, whose twin publishes joint_states).'),
         DeclareLaunchArgument('rviz_config',
                               default_value=PathJoinSubstitution([share, 'rviz',
                                                                   'hexapod.rviz']),
@@ -62,7 +66,8 @@ def generate_launch_description():
         PythonLaunchDescriptionSource(PathJoinSubstitution(
             [share, 'launch', 'inverse_dynamics.launch.py'])),
         launch_arguments={'namespace': LaunchConfiguration('namespace'),
-                          'model_file': LaunchConfiguration('model_file')}.items())
+                          'model_file': LaunchConfiguration('model_file')}.items(),
+        condition=IfCondition(LaunchConfiguration('with_node')))
     rviz = Node(package='rviz2', executable='rviz2', output='screen',
                 arguments=['-d', LaunchConfiguration('rviz_config')],
                 namespace=LaunchConfiguration('namespace'),
