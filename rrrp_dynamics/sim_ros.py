@@ -8,8 +8,8 @@ loop waits: a wait must not depend on it); ``run_node`` is the console scripts' 
 rclpy, the node, spin until Ctrl-C / SIGTERM (exit 0), a bad parameter or model file one
 line on stderr and exit 2.  ``stamp``/``stamp_ns`` convert a header stamp.
 
-Beside the node: imports rclpy, rcl_interfaces, ``contract`` and ``node_parameters``
-(StartupError).
+Beside the node: imports rclpy, rcl_interfaces, ``contract``, ``node_parameters``
+(StartupError) and ``node_main`` (its handling of the stop signals).
 """
 from __future__ import annotations
 
@@ -24,6 +24,7 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rclpy.utilities import remove_ros_args
 
+from . import node_main as stop_signals   # the node's handling of Ctrl-C/SIGTERM: one
 from .contract import NS
 from .node_parameters import parameter_exception_text, StartupError
 
@@ -92,8 +93,13 @@ def run_node(make_node, name: str, args=None) -> int:
     if extra:
         return _error(name, f'unexpected arguments {extra} (ROS arguments go after '
                             '--ros-args)')
+    # As inverse_dynamics_node: a second SIGINT (ros2 launch under timeout -s INT signals
+    # the process group and the node) must not break off the clean-up with a traceback.
+    stop_signals._stop_quietly_on_signals()
     try:
-        rclpy.init(args=argv)
+        with stop_signals._signals_held():
+            rclpy.init(args=argv)
+            stop_signals._signals.rclpy_handles_them = True
     except Exception as err:   # noqa: BLE001 — RCLError: a bad params file
         return _error(name, re.sub(r',? at /\S+:\d+', '', ' '.join(str(err).split())))
     node = None
@@ -116,4 +122,5 @@ def run_node(make_node, name: str, args=None) -> int:
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+        stop_signals._ignore_stop_signals()
     return 0

@@ -41,7 +41,7 @@ ROS_PACKAGES = {'rclpy', 'rcl_interfaces', 'std_msgs', 'geometry_msgs', 'sensor_
 #: The closed loop over ROS (issue 21): the sim's nodes beside the node, its run a tool.
 LAYERS.update({'sim_ros': 2, 'sim_node': 2, 'sim_controller': 2, 'sim_player': 2,
                'sim_run': 2})
-SAME_LAYER.update({'sim_ros': {'node_parameters'},
+SAME_LAYER.update({'sim_ros': {'node_parameters', 'node_main'},
                    'sim_node': {'sim_ros', 'node_parameters', 'plant', 'simulate', 'describe'},
                    'sim_controller': {'sim_ros', 'node_parameters'},
                    'sim_player': {'sim_ros', 'node_parameters', 'simulate'},
