@@ -3,6 +3,7 @@ Show the machine: robot_state_publisher with the paper model's URDF beside the n
 
     ros2 launch rrrp_dynamics display.launch.py
     ros2 launch rrrp_dynamics display.launch.py rviz:=true
+    ros2 launch rrrp_dynamics display.launch.py rviz:=true with_node:=false  # by sim.launch
     ros2 launch rrrp_dynamics display.launch.py urdf_file:=/path/to/machine.urdf \
         model_file:=/path/to/model.yaml
 
@@ -11,7 +12,9 @@ URDF's joint names); robot_state_publisher turns them into the TF tree of the op
 where each leg's tip lands on the platform's P_j.  The URDF is the one the package installs
 (``rrrp-dynamics describe --format urdf`` of the paper model); for another model file, write
 its URDF with ``describe --model`` and pass both.  Needs the ROS packages
-robot_state_publisher (and rviz2 for ``rviz:=true``).
+robot_state_publisher (and rviz2 for ``rviz:=true``, with the installed
+``share/rrrp_dynamics/rviz/hexapod.rviz``: the robot model, and the twin's platform_pose when
+sim.launch.py runs beside).
 """
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument, IncludeLaunchDescription, OpaqueFunction
@@ -50,13 +53,24 @@ def generate_launch_description():
                               description="The node's model YAML file (default: its params "
                                           "file's, else the paper model)."),
         DeclareLaunchArgument('rviz', default_value='false', description='Also start rviz2.'),
+        DeclareLaunchArgument('with_node', default_value='true',
+                              description='Start inverse_dynamics_node too (false beside '
+                                          'sim.launch.py, whose twin publishes joint_states).'),
+        DeclareLaunchArgument('rviz_config',
+                              default_value=PathJoinSubstitution([share, 'rviz',
+                                                                  'hexapod.rviz']),
+                              description="rviz2's configuration (the robot model, the "
+                                          "twin's platform_pose)."),
     ]
     node = IncludeLaunchDescription(
         PythonLaunchDescriptionSource(PathJoinSubstitution(
             [share, 'launch', 'inverse_dynamics.launch.py'])),
         launch_arguments={'namespace': LaunchConfiguration('namespace'),
-                          'model_file': LaunchConfiguration('model_file')}.items())
+                          'model_file': LaunchConfiguration('model_file')}.items(),
+        condition=IfCondition(LaunchConfiguration('with_node')))
     rviz = Node(package='rviz2', executable='rviz2', output='screen',
+                arguments=['-d', LaunchConfiguration('rviz_config')],
+                namespace=LaunchConfiguration('namespace'),
                 condition=IfCondition(LaunchConfiguration('rviz')))
     return LaunchDescription([*arguments, node, OpaqueFunction(function=_state_publisher),
                               rviz])

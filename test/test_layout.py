@@ -40,6 +40,15 @@ LAZY_REEXPORTS = {'setpoints': {'counters', 'outcomes', 'stream', 'stream_trajec
                   'node': {'node_main'}}
 ROS_PACKAGES = {'rclpy', 'rcl_interfaces', 'std_msgs', 'geometry_msgs', 'sensor_msgs',
                 'diagnostic_msgs', 'builtin_interfaces', 'trajectory_msgs'}
+#: The closed loop over ROS (issue 21): the sim's nodes beside the node, its run a tool.
+LAYERS.update({'sim_ros': 2, 'sim_node': 2, 'sim_controller': 2, 'sim_player': 2,
+               'sim_run': 2})
+SAME_LAYER.update({'sim_ros': {'node_parameters', 'node_main'},
+                   'sim_node': {'sim_ros', 'node_parameters', 'plant', 'simulate', 'describe'},
+                   'sim_controller': {'sim_ros', 'node_parameters'},
+                   'sim_player': {'sim_ros', 'node_parameters', 'simulate'},
+                   'sim_run': {'simulate', 'readiness'}})
+SIM_ROS_MODULES = ('sim_ros', 'sim_node', 'sim_controller', 'sim_player')
 
 
 def imports(path: Path) -> tuple[set, set]:
@@ -102,7 +111,8 @@ def test_no_import_circle():
 def test_only_the_node_modules_and_the_executor_import_ros_at_module_level():
     for path in PACKAGE.glob('*.py'):
         _, ros = imports(path)
-        assert path.stem in ('node', 'node_main', 'node_parameters', 'executor') or not ros, \
+        assert path.stem in ('node', 'node_main', 'node_parameters', 'executor',
+                             *SIM_ROS_MODULES) or not ros, \
             f'{path.name} imports {sorted(ros)}'
 
 
