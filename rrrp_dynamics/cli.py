@@ -43,6 +43,7 @@ from . import demo as demo_tool
 from . import kernel_cache
 from . import plot as plot_tool
 from . import setpoints
+from .cli_identify import add_identify_command
 from .cli_twin import add_twin_commands
 from .csv_io import INPUT_COLUMNS, InputFileError, OUTPUT_COLUMNS, write_forces_csv
 from .dynamics import FORMULATIONS, InverseDynamics, SOLVERS
@@ -117,6 +118,7 @@ def build_parser() -> argparse.ArgumentParser:
                                  help='only say whether they are compiled (exit 1: not yet)')
     compile_kernels.set_defaults(run=run_compile)
     add_twin_commands(sub)
+    add_identify_command(sub)
     return parser
 
 

@@ -24,13 +24,15 @@ LAYERS = {'csv_io': 1, 'rosbag_io': 1,
           'plot': 2, 'demo': 2, 'node': 2, 'executor': 2,
           'node_parameters': 2, 'node_main': 2,
           'describe': 2, 'plant': 2, 'simulate': 2,
-          'cli': 3, 'cli_twin': 3}
+          'identify_input': 2, 'identification': 2,
+          'cli': 3, 'cli_twin': 3, 'cli_identify': 3}
 SAME_LAYER = {'live_replay': {'replay', 'readiness'},
               'demo': {'input_bags', 'replay', 'live_replay', 'readiness', 'plot'},
               'node': {'executor', 'node_parameters', 'node_main'},
               'node_main': {'node', 'node_parameters', 'executor'},
               'rosbag_io': set(), 'csv_io': set(),
-              'plant': {'describe'}, 'simulate': {'plant'}, 'cli': {'cli_twin'}}
+              'plant': {'describe'}, 'simulate': {'plant'}, 'cli': {'cli_twin', 'cli_identify'},
+              'identify_input': {'replay'}, 'identification': {'plot'}}
 #: Imports inside a function that re-export a name of a module importing this one (made on
 #: first use, so no circle at load): the circle check leaves these edges out, and
 #: test_lazy_reexports_load_in_either_order checks they work.

@@ -1,0 +1,321 @@
+"""
+Identification: the chosen parameter sets of a model fitted to measured actuator forces.
+
+The Newton–Euler equations are linear in the inertial parameters, so the measured forces
+are y = Y·π + f_0 + noise with the regressor Y and offset f_0 of the base model
+(``InverseDynamics.regressor``; row 6·i + j = sample i, leg j).  ``fit``:
+
+1. which parameters can be identified at all: the base parameters
+   (``base_parameters.base_parameters``) of the regressor of a rich reference motion (a
+   fixed random six-axis sinusoid about home); the parameters outside the independent
+   columns are kept at the base model's values (their share goes into the offset), so an
+   independent column's estimate is its base combination less the kept parameters' share;
+2. whether the data excite them: the independent columns of the data's regressor, scaled
+   to unit norm, must have full rank and a condition number below NO_EXCITATION; else the
+   fit is refused naming the parameters least excited (a constant pose, too little motion);
+3. weighted least squares on the samples before the held-out part (the last ``validate``
+   fraction in time, never fitted): an ordinary fit first, then each leg weighted by the
+   inverse variance of its residuals in that fit (legs differ in load and sensor noise);
+   each parameter's standard deviation from the covariance (AᵀWA)⁻¹ scaled by the weighted
+   residual variance;
+4. the result's physical consistency (``inertial_parameters.physical_problems``: mass ≤ 0,
+   inertia not positive definite, the triangle inequality, friction < 0): a fit with
+   problems is not a model (``Fit.problems``; ``cli_identify`` writes nothing then).
+
+The predictions on every sample are Y·π + f_0 of the fitted π, which equals ``solve`` of the
+fitted model (the regressor's own test).  ``report_lines`` and ``plot_fit`` make the report.
+
+A tool below ``cli``: imports the core (``dynamics``, ``inertial_parameters``,
+``base_parameters``, ``model``, ``trajectory``, ``rotation``) and ``plot`` (its message for
+a missing matplotlib); matplotlib when it draws.  No rclpy.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+import os
+from pathlib import Path
+import tempfile
+
+import numpy as np
+import yaml
+
+from . import inertial_parameters
+from .base_parameters import base_parameters
+from .dynamics import InverseDynamics
+from .model import model_document, N_LEGS
+from .plot import MATPLOTLIB_MISSING, PlotError
+from .rotation import matrix_to_quaternion
+from .trajectory import SinusoidalMotion
+
+#: The parameter sets ``--params`` may name (the regressor's).
+PARAMETER_SETS = ('payload', 'friction', 'links', 'drive')
+#: A scaled condition number of the data's identifiable columns beyond this: not excited.
+NO_EXCITATION = 1e8
+#: The reference motion of the structural base parameters: samples, seed.
+REFERENCE_SAMPLES, REFERENCE_SEED = 400, 20
+
+
+class IdentificationError(ValueError):
+    """A fit that cannot be made: the message says why (and what to change)."""
+
+
+@dataclass
+class Fit:
+    """A fit of the chosen parameter sets, with everything the report needs."""
+
+    params: tuple                 # the sets, e.g. ('payload', 'friction')
+    names: tuple                  # every parameter of the sets
+    values: np.ndarray            # fitted (identified) or kept (the base model's)
+    sigma: np.ndarray             # standard deviation (NaN: kept, not fitted)
+    base_values: np.ndarray       # the base model's
+    identified: np.ndarray        # bool: fitted
+    combinations: tuple           # of the identified ones: the base combination they carry
+    condition_number: float       # of the identified columns (weighted, unit norm)
+    t: np.ndarray                 # (N,) s
+    measured: np.ndarray          # (N, 6)
+    predicted: np.ndarray         # (N, 6) by the fitted parameters
+    predicted_base: np.ndarray    # (N, 6) by the base model
+    fitted_samples: int           # the first fitted_samples are fitted, the rest held out
+    quantity: str                 # 'force' (N) or 'current' (A)
+    problems: list = field(default_factory=list)   # physical_problems of the result
+    model: object = None          # the fitted Model (None with problems)
+
+    @property
+    def unit(self) -> str:
+        return 'A' if self.quantity == 'current' else 'N'
+
+    def rms(self, predicted=None, part: str = 'fit') -> np.ndarray:
+        """Residual RMS per leg, measured − predicted, on the fitted or the held-out part."""
+        rows = (slice(0, self.fitted_samples) if part == 'fit'
+                else slice(self.fitted_samples, None))
+        residual = (self.measured - (self.predicted if predicted is None else predicted))[rows]
+        if not len(residual):
+            return np.full(N_LEGS, np.nan)
+        return np.sqrt(np.mean(residual ** 2, axis=0))
+
+
+def parse_params(text: str) -> tuple:
+    """Return the sets of ``--params payload[,friction,…]`` (ValueError naming a bad one)."""
+    names = tuple(dict.fromkeys(name.strip() for name in text.split(',') if name.strip()))
+    unknown = [name for name in names if name not in PARAMETER_SETS]
+    if unknown or not names:
+        raise ValueError(f'{text!r}: a comma-separated list of {", ".join(PARAMETER_SETS)}')
+    return names
+
+
+def regressor_of(dynamics: InverseDynamics, table: np.ndarray, params: tuple):
+    """The regressor of a setpoint table in solve's columns (t first), the model's gravity."""
+    return dynamics.regressor((table[:, 1:4], table[:, 4:8], table[:, 8:14], table[:, 14:20],
+                               table[:, 20:26]), params)
+
+
+def reference_table(model) -> np.ndarray:
+    """A rich reference motion (solve's columns): a random six-axis sinusoid about home."""
+    motion = SinusoidalMotion.random(np.random.default_rng(REFERENCE_SEED),
+                                     frequency_range=(0.3, 2.0))
+    rows = []
+    for t in np.linspace(0.0, 4.0, REFERENCE_SAMPLES):
+        state = motion.state(t, model.home_height)
+        rows.append([t, *state.position, *matrix_to_quaternion(state.rotation), *state.twist,
+                     *state.accel, *np.zeros(6)])
+    return np.array(rows)
+
+
+def structure(dynamics: InverseDynamics, params: tuple):
+    """The base parameters of ``params`` on the reference motion (BaseParameters)."""
+    reference = regressor_of(dynamics, reference_table(dynamics.model), params)
+    return base_parameters(reference.matrix, reference.names)
+
+
+def _scaled(matrix: np.ndarray):
+    norms = np.linalg.norm(matrix, axis=0)
+    norms[norms == 0] = 1.0
+    return matrix / norms, norms
+
+
+def _least_squares(matrix: np.ndarray, rhs: np.ndarray):
+    """Return (solution, covariance factor (AᵀA)⁻¹, condition number) of min ‖A·x − b‖."""
+    scaled, norms = _scaled(matrix)
+    u, s, vt = np.linalg.svd(scaled, full_matrices=False)
+    solution = vt.T @ ((u.T @ rhs) / s) / norms
+    inverse = (vt.T / s ** 2) @ vt / np.outer(norms, norms)
+    return solution, inverse, float(s[0] / s[-1])
+
+
+def _check_excitation(matrix: np.ndarray, names, samples: int):
+    """Refuse data whose identifiable columns are (nearly) dependent: no excitation."""
+    scaled, _ = _scaled(matrix)
+    s, vt = np.linalg.svd(scaled, full_matrices=False)[1:]
+    zero = np.linalg.norm(matrix, axis=0) == 0
+    condition = np.inf if s[-1] == 0 or zero.any() else s[0] / s[-1]
+    if condition <= NO_EXCITATION:
+        return
+    if zero.any():
+        weakest = [names[k] for k in np.flatnonzero(zero)]
+    else:
+        direction = np.abs(vt[-1])
+        weakest = [names[k] for k in np.argsort(direction)[::-1] if direction[k] > 0.3]
+    raise IdentificationError(
+        f'no excitation: the {samples} fitted samples do not excite '
+        f'{", ".join(weakest[:6])} (the regressor of the identifiable parameters has a '
+        f'condition number {condition:.3g}, beyond {NO_EXCITATION:g}: a constant pose or too '
+        'little motion; record a richer motion, e.g. rrrp-dynamics excite)')
+
+
+def fit(model, data, params: tuple, validate: float = 0.2) -> Fit:
+    """
+    Fit the parameter sets ``params`` of ``model`` to ``data`` (identify_input's).
+
+    ``validate``: the last fraction of the samples in time is held out (not fitted).
+    Raises IdentificationError when the data cannot identify them.
+    """
+    if not 0 <= validate < 1:
+        raise IdentificationError(f'--validate must be in [0, 1), got {validate!r}')
+    dynamics = InverseDynamics(model)
+    base = structure(dynamics, params)
+    names = tuple(inertial_parameters.parameter_names(params))
+    base_values = np.asarray(inertial_parameters.parameter_vector(model, params), float)
+    identified = np.zeros(len(names), bool)
+    identified[list(base.independent)] = True
+    regressor = regressor_of(dynamics, data.table, params)
+    quantity = getattr(regressor, 'measured', 'force')
+    if quantity == 'current' and data.currents is None:
+        raise IdentificationError('the drive set fits motor currents: the input needs the '
+                                  'columns i1…i6 (A)')
+    measured = data.currents if quantity == 'current' else data.forces
+    samples = len(data)
+    fitted = samples - int(round(validate * samples))
+    columns = np.flatnonzero(identified)
+    if fitted * N_LEGS < 2 * len(columns) or fitted < 2:
+        raise IdentificationError(f'too few samples: {fitted} fitted (of {samples}) for '
+                                  f'{len(columns)} parameters')
+    matrix = np.asarray(regressor.matrix)
+    offset = np.asarray(regressor.offset) + matrix[:, ~identified] @ base_values[~identified]
+    rows = slice(0, fitted * N_LEGS)
+    a, b = matrix[rows][:, columns], measured.reshape(-1)[rows] - offset[rows]
+    _check_excitation(a, [names[k] for k in columns], fitted)
+    # An ordinary fit, then each leg weighted by 1/σ_j² of its residuals.
+    solution = _least_squares(a, b)[0]
+    legs = np.tile(np.arange(N_LEGS), fitted)
+    dof = max(fitted * N_LEGS - len(columns), 1)
+    sigma_leg = _leg_sigma(b - a @ solution, legs, dof)
+    weights = 1.0 / sigma_leg[legs]
+    solution, inverse, condition = _least_squares(a * weights[:, None], b * weights)
+    residual = (b - a @ solution) * weights
+    scale = float(residual @ residual) / dof
+    values, sigma = base_values.copy(), np.full(len(names), np.nan)
+    values[columns] = solution
+    sigma[columns] = np.sqrt(np.diag(inverse) * scale)
+    predicted = (matrix @ values + np.asarray(regressor.offset)).reshape(samples, N_LEGS)
+    predicted_base = (matrix @ base_values + np.asarray(regressor.offset)).reshape(samples,
+                                                                                     N_LEGS)
+    problems = list(inertial_parameters.physical_problems(params, values))
+    combinations = tuple(base.combinations)
+    result = Fit(params, names, values, sigma, base_values, identified, combinations,
+                 condition, data.t, measured, predicted, predicted_base, fitted, quantity,
+                 problems)
+    if not problems:
+        result.model = inertial_parameters.model_with_parameters(model, params, values)
+    return result
+
+
+def _leg_sigma(residual: np.ndarray, legs: np.ndarray, dof: int) -> np.ndarray:
+    """Standard deviation of each leg's residuals (the degrees of freedom shared out)."""
+    squares = np.bincount(legs, residual ** 2, N_LEGS)
+    sigma = np.sqrt(squares / (dof / N_LEGS))
+    floor = max(float(sigma.max()) * 1e-6, 1e-300)
+    return np.maximum(sigma, floor)
+
+
+# ----- the fitted model ------------------------------------------------------------------
+def write_model(fit_result: Fit, path: Path, header: str = ''):
+    """Write the fitted model (model_document, yaml.safe_dump) atomically, ``header`` first."""
+    path = Path(path)
+    text = yaml.safe_dump(model_document(fit_result.model), sort_keys=False)
+    comment = ''.join(f'# {line}\n' if line else '#\n' for line in header.splitlines())
+    handle, temporary = tempfile.mkstemp(prefix=f'.{path.name}.', suffix='.partial',
+                                         dir=path.parent if str(path.parent) else '.')
+    try:
+        with os.fdopen(handle, 'w', encoding='utf-8') as stream:
+            stream.write(comment + text)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(temporary, 0o666 & ~umask)
+        os.replace(temporary, path)
+    except BaseException:
+        Path(temporary).unlink(missing_ok=True)
+        raise
+
+
+# ----- the report ------------------------------------------------------------------------
+def parameter_lines(fit_result: Fit) -> list:
+    """One line a parameter: name, fitted value ± σ (or kept), the base model's value."""
+    lines = [f'{"parameter":<14} {"fitted":>14} {"± σ":>11} {"base model":>14}']
+    combination = dict(zip(np.flatnonzero(fit_result.identified), fit_result.combinations))
+    for k, name in enumerate(fit_result.names):
+        base = fit_result.base_values[k]
+        if fit_result.identified[k]:
+            text = combination.get(k, name)
+            note = f'  (base parameter {text})' if text != name else ''
+            lines.append(f'{name:<14} {fit_result.values[k]:14.6g} {fit_result.sigma[k]:11.3g} '
+                         f'{base:14.6g}{note}')
+        else:
+            lines.append(f'{name:<14} {fit_result.values[k]:14.6g} {"kept":>11} {base:14.6g}'
+                         '  (not identifiable: the base model\'s)')
+    return lines
+
+
+def report_lines(fit_result: Fit, data) -> list:
+    """The text report: input, parameters ± σ, residual RMS per leg, condition number."""
+    f = fit_result
+    held = len(f.t) - f.fitted_samples
+    lines = [f'identify: {data.source} ({data.form}): {len(f.t)} samples, t '
+             f'{f.t[0]:.6g} … {f.t[-1]:.6g} s; fitted the first {f.fitted_samples}, held out '
+             f'the last {held}']
+    lines += [f'  {note}' for note in data.notes]
+    lines.append(f'parameters {", ".join(f.params)}: {int(f.identified.sum())} identified of '
+                 f'{len(f.names)}; condition number {f.condition_number:.4g} (identified '
+                 'columns, weighted, unit norm)')
+    lines += parameter_lines(f)
+    legs = ' '.join(f'{f"leg {j}":>9}' for j in range(1, N_LEGS + 1))
+    lines.append(f'residual RMS ({f.unit})   {legs}')
+    for label, predicted, part in (('fitted, fit', None, 'fit'),
+                                   ('fitted, held-out', None, 'held'),
+                                   ('base model, fit', f.predicted_base, 'fit'),
+                                   ('base model, held-out', f.predicted_base, 'held')):
+        if part == 'held' and not held:
+            continue
+        rms = f.rms(predicted, part)
+        lines.append(f'{label:<22}' + ' '.join(f'{value:9.4g}' for value in rms))
+    if f.problems:
+        lines.append('NOT PHYSICALLY CONSISTENT (no model written): ' + '; '.join(f.problems)
+                     + ' — too little excitation for these parameters: record a richer '
+                       'motion (rrrp-dynamics excite), or fit fewer sets')
+    return lines
+
+
+def plot_fit(fit_result: Fit, path: Path, title: str = ''):
+    """Measured against predicted per leg, the held-out part shaded (PNG)."""
+    try:
+        from matplotlib.figure import Figure
+    except ImportError:
+        raise PlotError(MATPLOTLIB_MISSING) from None
+    f = fit_result
+    figure = Figure(figsize=(11, 9), layout='constrained')
+    axes = figure.subplots(3, 2, sharex=True).ravel()
+    held = f.t[f.fitted_samples] if f.fitted_samples < len(f.t) else None
+    for leg, ax in enumerate(axes):
+        ax.plot(f.t, f.measured[:, leg], color='0.6', linewidth=0.6, label='measured')
+        ax.plot(f.t, f.predicted[:, leg], color='C0', linewidth=0.9, label='fitted model')
+        ax.plot(f.t, f.predicted_base[:, leg], color='C3', linewidth=0.7, linestyle='--',
+                label='base model')
+        if held is not None:
+            ax.axvspan(held, f.t[-1], color='C2', alpha=0.12,
+                       label='held out' if leg == 0 else None)
+        ax.set(title=f'leg {leg + 1}', ylabel=f'{f.quantity} ({f.unit})')
+        ax.grid(alpha=0.3)
+    for ax in axes[-2:]:
+        ax.set_xlabel('t (s)')
+    axes[0].legend(fontsize='small', ncol=2)
+    figure.suptitle(title or 'identify: measured against predicted')
+    figure.savefig(path, dpi=100)
