@@ -104,13 +104,13 @@ def parse_params(text: str) -> tuple:
 
 
 def regressor_of(dynamics: InverseDynamics, table: np.ndarray, params: tuple):
-    """The regressor of a setpoint table in solve's columns (t first), the model's gravity."""
+    """Return the regressor of a setpoint table in solve's columns (t first), model gravity."""
     return dynamics.regressor((table[:, 1:4], table[:, 4:8], table[:, 8:14], table[:, 14:20],
                                table[:, 20:26]), params)
 
 
 def reference_table(model) -> np.ndarray:
-    """A rich reference motion (solve's columns): a random six-axis sinusoid about home."""
+    """Return a rich reference motion (solve's columns): a random six-axis sinusoid."""
     motion = SinusoidalMotion.random(np.random.default_rng(REFERENCE_SEED),
                                      frequency_range=(0.3, 2.0))
     rows = []
@@ -122,7 +122,7 @@ def reference_table(model) -> np.ndarray:
 
 
 def structure(dynamics: InverseDynamics, params: tuple):
-    """The base parameters of ``params`` on the reference motion (BaseParameters)."""
+    """Return the base parameters of ``params`` on the reference motion (BaseParameters)."""
     reference = regressor_of(dynamics, reference_table(dynamics.model), params)
     return base_parameters(reference.matrix, reference.names)
 
@@ -206,9 +206,8 @@ def fit(model, data, params: tuple, validate: float = 0.2) -> Fit:
     values, sigma = base_values.copy(), np.full(len(names), np.nan)
     values[columns] = solution
     sigma[columns] = np.sqrt(np.diag(inverse) * scale)
-    predicted = (matrix @ values + np.asarray(regressor.offset)).reshape(samples, N_LEGS)
-    predicted_base = (matrix @ base_values + np.asarray(regressor.offset)).reshape(samples,
-                                                                                     N_LEGS)
+    predicted = (matrix @ values + regressor.offset).reshape(samples, N_LEGS)
+    predicted_base = (matrix @ base_values + regressor.offset).reshape(samples, N_LEGS)
     problems = list(inertial_parameters.physical_problems(params, values))
     combinations = tuple(base.combinations)
     result = Fit(params, names, values, sigma, base_values, identified, combinations,
@@ -220,7 +219,7 @@ def fit(model, data, params: tuple, validate: float = 0.2) -> Fit:
 
 
 def _leg_sigma(residual: np.ndarray, legs: np.ndarray, dof: int) -> np.ndarray:
-    """Standard deviation of each leg's residuals (the degrees of freedom shared out)."""
+    """Return the standard deviation of each leg's residuals (degrees of freedom shared)."""
     squares = np.bincount(legs, residual ** 2, N_LEGS)
     sigma = np.sqrt(squares / (dof / N_LEGS))
     floor = max(float(sigma.max()) * 1e-6, 1e-300)
@@ -261,12 +260,12 @@ def parameter_lines(fit_result: Fit) -> list:
                          f'{base:14.6g}{note}')
         else:
             lines.append(f'{name:<14} {fit_result.values[k]:14.6g} {"kept":>11} {base:14.6g}'
-                         '  (not identifiable: the base model\'s)')
+                         "  (not identifiable: the base model's)")
     return lines
 
 
 def report_lines(fit_result: Fit, data) -> list:
-    """The text report: input, parameters ± σ, residual RMS per leg, condition number."""
+    """Return the text report: input, parameters ± σ, residual RMS per leg, condition."""
     f = fit_result
     held = len(f.t) - f.fitted_samples
     lines = [f'identify: {data.source} ({data.form}): {len(f.t)} samples, t '
@@ -288,9 +287,10 @@ def report_lines(fit_result: Fit, data) -> list:
         rms = f.rms(predicted, part)
         lines.append(f'{label:<22}' + ' '.join(f'{value:9.4g}' for value in rms))
     if f.problems:
-        lines.append('NOT PHYSICALLY CONSISTENT (no model written): ' + '; '.join(f.problems)
-                     + ' — too little excitation for these parameters: record a richer '
-                       'motion (rrrp-dynamics excite), or fit fewer sets')
+        advice = ('too little excitation for these parameters: record a richer motion '
+                  '(rrrp-dynamics excite), or fit fewer sets')
+        lines.append('NOT PHYSICALLY CONSISTENT (no model written): '
+                     + '; '.join(f.problems) + f' — {advice}')
     return lines
 
 

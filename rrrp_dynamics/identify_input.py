@@ -230,7 +230,7 @@ def from_leg_positions(path, model, t, q4, forces, currents=None, cutoff_hz=None
 
 
 def leg_signals_table(signals) -> np.ndarray:
-    """The setpoint table of what leg_signals.setpoints_from_leg_positions returns."""
+    """Return the setpoint table of what leg_signals.setpoints_from_leg_positions gives."""
     return np.asarray(getattr(signals, 'table', signals), dtype=float)
 
 
@@ -359,10 +359,10 @@ def match_by_stamp(stamps: np.ndarray, measured_stamps: np.ndarray, efforts: np.
 
 
 def read_bag_input(path: Path, topic: str) -> IdentificationData:
-    """The node's inputs of a bag as setpoints, with the measured efforts matched to them."""
+    """Read a bag's node inputs as setpoints, with the measured efforts matched to them."""
     try:
         if not set(ALL_INPUT_TOPICS) & bag_topics(path).keys():
-            raise IdentifyInputError(f'{path}: none of the node\'s input topics '
+            raise IdentifyInputError(f"{path}: none of the node's input topics "
                                      f'({", ".join(ALL_INPUT_TOPICS)})')
         stamps, rows, notes = bag_setpoints(path)
         measured_stamps, efforts = measured_efforts(path, topic)
@@ -383,6 +383,6 @@ def read_bag_input(path: Path, topic: str) -> IdentificationData:
     t = (stamps[index] - stamps[0]) / NS
     check_times(f'{path} (setpoints matched to {topic})', t, index)
     table = np.column_stack([t, rows[index]])
-    notes.insert(0, f'{len(stamps)} setpoints of the node\'s inputs, efforts of {topic} '
+    notes.insert(0, f"{len(stamps)} setpoints of the node's inputs, efforts of {topic} "
                     f'matched by stamp; t = 0 at {stamps[0] / NS:.9f} s')
     return IdentificationData(table, matched, None, str(path), 'bag', notes)

@@ -35,7 +35,7 @@ NOISE_FRACTION, LEG_POSITION_NOISE = 0.01, 1e-6
 
 
 def true_model(base):
-    """The base model with the payload on its platform (parallel axes) and leg friction."""
+    """Return the base model with a payload on its platform (parallel axes), leg friction."""
     platform = base.links['MP']
     mass = platform.mass + PAYLOAD_MASS
     com = (platform.mass * platform.com + PAYLOAD_MASS * PAYLOAD_COM) / mass
@@ -107,7 +107,7 @@ def synthetic(tmp_path_factory) -> Synthetic:
 
 @pytest.fixture(scope='module')
 def fitted(synthetic):
-    """identify --params payload,friction on the setpoint CSV: (model, stdout, report dir)."""
+    """Fit payload,friction to the setpoint CSV: (fitted model, report dir)."""
     output, report = synthetic.directory / 'fitted.yaml', synthetic.directory / 'report'
     code = identify('--input', synthetic.csv, '--params', ','.join(PARAMS), '--output', output,
                     '--report', report)
@@ -270,7 +270,7 @@ def _too_few(synthetic, path):
 
 
 def _constant_pose(synthetic, path):
-    """A robot standing still at home for 2 s: its forces, and nothing to identify."""
+    """Write 2 s of a robot standing still at home: its forces, and nothing to identify."""
     model = synthetic.truth
     count = 2000
     table = np.zeros((count, len(INPUT_COLUMNS)))
