@@ -106,7 +106,7 @@ def parse_params(text: str) -> tuple:
 def regressor_of(dynamics: InverseDynamics, table: np.ndarray, params: tuple):
     """Return the regressor of a setpoint table in solve's columns (t first), model gravity."""
     return dynamics.regressor((table[:, 1:4], table[:, 4:8], table[:, 8:14], table[:, 14:20],
-                               table[:, 20:26]), params)
+                               table[:, 20:26], dynamics.gravity), params)
 
 
 def reference_table(model) -> np.ndarray:
