@@ -150,16 +150,19 @@ def _check_excitation(matrix: np.ndarray, names, samples: int):
     condition = np.inf if s[-1] == 0 or zero.any() else s[0] / s[-1]
     if condition <= NO_EXCITATION:
         return
+    rank = int(np.sum(s > s[0] / NO_EXCITATION))
     if zero.any():
         weakest = [names[k] for k in np.flatnonzero(zero)]
     else:
         direction = np.abs(vt[-1])
         weakest = [names[k] for k in np.argsort(direction)[::-1] if direction[k] > 0.3]
+    more = len(weakest) - 8
+    listed = ', '.join(weakest[:8]) + (f' and {more} more' if more > 0 else '')
     raise IdentificationError(
-        f'no excitation: the {samples} fitted samples do not excite '
-        f'{", ".join(weakest[:6])} (the regressor of the identifiable parameters has a '
-        f'condition number {condition:.3g}, beyond {NO_EXCITATION:g}: a constant pose or too '
-        'little motion; record a richer motion, e.g. rrrp-dynamics excite)')
+        f'no excitation: the {samples} fitted samples do not excite {listed} (the '
+        f'regressor of the {len(names)} identifiable parameters has rank {rank}, condition '
+        f'number {condition:.3g} beyond {NO_EXCITATION:g}: a constant pose or too little '
+        'motion; record a richer motion, e.g. rrrp-dynamics excite)')
 
 
 def fit(model, data, params: tuple, validate: float = 0.2) -> Fit:
@@ -305,8 +308,8 @@ def plot_fit(fit_result: Fit, path: Path, title: str = ''):
     axes = figure.subplots(3, 2, sharex=True).ravel()
     held = f.t[f.fitted_samples] if f.fitted_samples < len(f.t) else None
     for leg, ax in enumerate(axes):
-        ax.plot(f.t, f.measured[:, leg], color='0.6', linewidth=0.6, label='measured')
-        ax.plot(f.t, f.predicted[:, leg], color='C0', linewidth=0.9, label='fitted model')
+        ax.plot(f.t, f.measured[:, leg], color='0.55', linewidth=1.6, label='measured')
+        ax.plot(f.t, f.predicted[:, leg], color='C0', linewidth=0.7, label='fitted model')
         ax.plot(f.t, f.predicted_base[:, leg], color='C3', linewidth=0.7, linestyle='--',
                 label='base model')
         if held is not None:
