@@ -24,8 +24,9 @@ from __future__ import annotations
 
 import csv
 from dataclasses import dataclass, field
-import math
+import io
 from pathlib import Path
+import re
 
 import numpy as np
 
@@ -41,8 +42,6 @@ CURRENT_COLUMNS = MOTOR_CURRENT_COLUMNS
 LEG_POSITION_COLUMNS = ('t',) + tuple(f'q4_{j}' for j in range(1, 7))
 #: Fewer samples than this cannot be a fit of anything (and the filter needs them).
 MIN_SAMPLES = 100
-#: Leg positions: the sampling intervals may differ from their median by this fraction.
-RATE_JITTER = 0.01
 #: Bag: a setpoint between two measured messages farther apart than this many median
 #: measured periods lies in a gap of the log and is not matched.
 MEASURED_GAP = 2.5
@@ -106,27 +105,47 @@ def read_input(path: Path, model, cutoff_hz: float | None = None,
 
 # ----- CSV ------------------------------------------------------------------------------
 def _read_columns(path: Path) -> tuple[tuple, np.ndarray, np.ndarray]:
-    """Return (header, values (N, columns), line numbers (N,)); every cell a finite number."""
+    """
+    Return (header, values (N, columns), line numbers (N,)); every cell a finite number.
+
+    A plain file (no blank lines, every cell a finite number) is parsed by numpy in one go;
+    anything else by the row parser, which names the line and the column.
+    """
     try:
-        with open(path, newline='', encoding='utf-8') as stream:
-            reader = csv.reader(stream)
-            header = tuple(name.strip() for name in next(reader, ()))
-            rows, lines = [], []
-            for row in reader:
-                if not row or all(not cell.strip() for cell in row):
-                    continue
-                if len(row) != len(header):
-                    raise IdentifyInputError(f'{path}:{reader.line_num}: expected '
-                                             f'{len(header)} values, got {len(row)}')
-                rows.append(row)
-                lines.append(reader.line_num)
+        text = Path(path).read_text(encoding='utf-8')
     except UnicodeDecodeError as err:
         raise IdentifyInputError(f'{path}: not a UTF-8 text file ({err})') from None
+    first, _, body = text.partition('\n')
+    header = tuple(name.strip() for name in next(csv.reader([first]), ()) if first.strip())
     if not header:
         raise IdentifyInputError(f'{path}:1: empty file (expected a header)')
     duplicates = sorted({name for name in header if header.count(name) > 1})
     if duplicates:
         raise IdentifyInputError(f'{path}:1: column(s) given twice: {", ".join(duplicates)}')
+    if body.strip() and not re.search(r'\n[ \t\r]*\n', '\n' + body.rstrip('\r\n ')):
+        try:
+            values = np.loadtxt(io.StringIO(body), delimiter=',', ndmin=2)
+        except ValueError:
+            values = None
+        if (values is not None and values.shape[1] == len(header)
+                and np.all(np.isfinite(values))):
+            return header, values, np.arange(2, len(values) + 2)
+    return header, *_parse_rows(path, text, header)
+
+
+def _parse_rows(path: Path, text: str, header: tuple):
+    """Parse the rows one by one: (values, line numbers), naming the first bad cell."""
+    reader = csv.reader(io.StringIO(text))
+    next(reader)
+    rows, lines = [], []
+    for row in reader:
+        if not row or all(not cell.strip() for cell in row):
+            continue
+        if len(row) != len(header):
+            raise IdentifyInputError(f'{path}:{reader.line_num}: expected {len(header)} '
+                                     f'values, got {len(row)}')
+        rows.append(row)
+        lines.append(reader.line_num)
     try:
         values = np.array(rows, dtype=float).reshape(len(rows), len(header))
     except ValueError:
@@ -146,7 +165,7 @@ def _read_columns(path: Path) -> tuple[tuple, np.ndarray, np.ndarray]:
             f'{path}:{lines[row]}: column {header[column]}: not finite '
             f'({rows[row][column].strip()!r}; {count} row(s) with NaN or inf: remove or '
             'repair them)')
-    return header, values, np.array(lines)
+    return values, np.array(lines)
 
 
 def _check_columns(path: Path, header: tuple, required: tuple, optional: tuple = ()):
@@ -202,40 +221,19 @@ def from_leg_positions(path, model, t, q4, forces, currents=None, cutoff_hz=None
                        ) -> IdentificationData:
     """Setpoints of measured leg positions at a fixed rate; the forces filtered alike."""
     from . import leg_signals
-    steps = np.diff(t)
-    step = float(np.median(steps))
-    jitter = np.flatnonzero(np.abs(steps - step) > RATE_JITTER * step)
-    if len(jitter):
-        k = int(jitter[0])
-        raise IdentifyInputError(
-            f'{path}: leg positions need a fixed rate: the step from t = {t[k]:.9g} to '
-            f'{t[k + 1]:.9g} is {steps[k]:.6g} s, the median {step:.6g} s')
-    if cutoff_hz is not None and not (math.isfinite(cutoff_hz)
-                                      and 0 < cutoff_hz < 0.5 / step):
-        raise IdentifyInputError(f'--cutoff {cutoff_hz:g} Hz: must be > 0 and below the '
-                                 f'Nyquist frequency {0.5 / step:g} Hz of the samples')
-    options = {} if cutoff_hz is None else {'cutoff_hz': cutoff_hz}
+    cutoff = leg_signals.DEFAULT_CUTOFF_HZ if cutoff_hz is None else cutoff_hz
     try:
-        signals = leg_signals.setpoints_from_leg_positions(model, t, q4, **options)
-    except (ValueError, ArithmeticError) as err:        # KinematicsError is a ValueError
+        step = leg_signals.check_time(t)
+        signals = leg_signals.setpoints_from_leg_positions(model, t, q4, cutoff)
+        forces = leg_signals.low_pass(forces, step, cutoff)
+        if currents is not None:
+            currents = leg_signals.low_pass(currents, step, cutoff)
+    except ValueError as err:            # LegSignalError, ForwardKinematicsError
         raise IdentifyInputError(f'{path}: leg positions: {err}') from None
-    table, cutoff = leg_signals_table(signals), leg_signals_cutoff(signals, cutoff_hz)
-    forces = leg_signals.filtered(forces, 1.0 / step, cutoff)
-    if currents is not None:
-        currents = leg_signals.filtered(currents, 1.0 / step, cutoff)
     return IdentificationData(
-        table, forces, currents, str(path), 'leg positions',
-        [f'leg positions at {1.0 / step:g} Hz: forward kinematics, zero-phase filter '
-         f'{cutoff:g} Hz (positions and forces alike), differentiation'])
-
-
-def leg_signals_table(signals) -> np.ndarray:
-    """Return the setpoint table of what leg_signals.setpoints_from_leg_positions gives."""
-    return np.asarray(getattr(signals, 'table', signals), dtype=float)
-
-
-def leg_signals_cutoff(signals, cutoff_hz):
-    return getattr(signals, 'cutoff_hz', cutoff_hz)
+        signals.table, forces, currents, str(path), 'leg positions',
+        [f'leg positions at {1.0 / step:.6g} Hz: forward kinematics, differentiation, a '
+         f'zero-phase low-pass of {cutoff:g} Hz (positions and forces alike)'])
 
 
 # ----- bag ------------------------------------------------------------------------------
