@@ -6,8 +6,8 @@ are y = Y·π + f_0 + noise with the regressor Y and offset f_0 of the base mode
 (``InverseDynamics.regressor``; row 6·i + j = sample i, leg j).  ``fit``:
 
 1. which parameters can be identified at all: the base parameters
-   (``base_parameters.base_parameters``) of the regressor of a rich reference motion (a
-   fixed random six-axis sinusoid about home); the parameters outside the independent
+   (``base_parameters.base_parameters``) of the regressor of a rich reference motion
+   (``base_parameters.excitation``: a fixed random six-axis motion about home); the parameters outside the independent
    columns are kept at the base model's values (their share goes into the offset), so an
    independent column's estimate is its base combination less the kept parameters' share;
 2. whether the data excite them: the independent columns of the data's regressor, scaled
@@ -40,19 +40,17 @@ import numpy as np
 import yaml
 
 from . import inertial_parameters
-from .base_parameters import base_parameters
+from .base_parameters import base_parameters, excitation
 from .dynamics import InverseDynamics
 from .model import model_document, N_LEGS
 from .plot import MATPLOTLIB_MISSING, PlotError
-from .rotation import matrix_to_quaternion
-from .trajectory import SinusoidalMotion
 
 #: The parameter sets ``--params`` may name (the regressor's).
 PARAMETER_SETS = ('payload', 'friction', 'links', 'drive')
 #: A scaled condition number of the data's identifiable columns beyond this: not excited.
 NO_EXCITATION = 1e8
-#: The reference motion of the structural base parameters: samples, seed.
-REFERENCE_SAMPLES, REFERENCE_SEED = 400, 20
+#: Setpoints of the reference motion (base_parameters.excitation) of the structure.
+REFERENCE_SAMPLES = 1000
 
 
 class IdentificationError(ValueError):
@@ -69,7 +67,8 @@ class Fit:
     sigma: np.ndarray             # standard deviation (NaN: kept, not fitted)
     base_values: np.ndarray       # the base model's
     identified: np.ndarray        # bool: fitted
-    combinations: tuple           # of the identified ones: the base combination they carry
+    combinations: tuple           # (p,) the base combination an identified one carries, or ''
+    unidentifiable: tuple         # names that move no force at all (kept)
     condition_number: float       # of the identified columns (weighted, unit norm)
     t: np.ndarray                 # (N,) s
     measured: np.ndarray          # (N, 6)
@@ -109,22 +108,11 @@ def regressor_of(dynamics: InverseDynamics, table: np.ndarray, params: tuple):
                                table[:, 20:26], dynamics.gravity), params)
 
 
-def reference_table(model) -> np.ndarray:
-    """Return a rich reference motion (solve's columns): a random six-axis sinusoid."""
-    motion = SinusoidalMotion.random(np.random.default_rng(REFERENCE_SEED),
-                                     frequency_range=(0.3, 2.0))
-    rows = []
-    for t in np.linspace(0.0, 4.0, REFERENCE_SAMPLES):
-        state = motion.state(t, model.home_height)
-        rows.append([t, *state.position, *matrix_to_quaternion(state.rotation), *state.twist,
-                     *state.accel, *np.zeros(6)])
-    return np.array(rows)
-
-
 def structure(dynamics: InverseDynamics, params: tuple):
     """Return the base parameters of ``params`` on the reference motion (BaseParameters)."""
-    reference = regressor_of(dynamics, reference_table(dynamics.model), params)
-    return base_parameters(reference.matrix, reference.names)
+    reference = excitation(dynamics.model, REFERENCE_SAMPLES)
+    regressor = dynamics.regressor((*reference, dynamics.gravity), params)
+    return base_parameters(regressor.matrix, regressor.names)
 
 
 def _scaled(matrix: np.ndarray):
@@ -212,9 +200,10 @@ def fit(model, data, params: tuple, validate: float = 0.2) -> Fit:
     predicted = (matrix @ values + regressor.offset).reshape(samples, N_LEGS)
     predicted_base = (matrix @ base_values + regressor.offset).reshape(samples, N_LEGS)
     problems = list(inertial_parameters.physical_problems(params, values))
-    combinations = tuple(base.combinations)
+    combination = dict(zip(base.independent, base.combinations))
+    combinations = tuple(combination.get(k, '') for k in range(len(names)))
     result = Fit(params, names, values, sigma, base_values, identified, combinations,
-                 condition, data.t, measured, predicted, predicted_base, fitted, quantity,
+                 tuple(base.unidentifiable), condition, data.t, measured, predicted, predicted_base, fitted, quantity,
                  problems)
     if not problems:
         result.model = inertial_parameters.model_with_parameters(model, params, values)
@@ -251,19 +240,20 @@ def write_model(fit_result: Fit, path: Path, header: str = ''):
 
 # ----- the report ------------------------------------------------------------------------
 def parameter_lines(fit_result: Fit) -> list:
-    """One line a parameter: name, fitted value ± σ (or kept), the base model's value."""
+    """Return a line a parameter: name, fitted value ± σ (or kept), the base model's."""
     lines = [f'{"parameter":<14} {"fitted":>14} {"± σ":>11} {"base model":>14}']
-    combination = dict(zip(np.flatnonzero(fit_result.identified), fit_result.combinations))
     for k, name in enumerate(fit_result.names):
         base = fit_result.base_values[k]
         if fit_result.identified[k]:
-            text = combination.get(k, name)
-            note = f'  (base parameter {text})' if text != name else ''
+            text = fit_result.combinations[k]
+            note = f'  (base parameter {text})' if text and text != name else ''
             lines.append(f'{name:<14} {fit_result.values[k]:14.6g} {fit_result.sigma[k]:11.3g} '
                          f'{base:14.6g}{note}')
         else:
+            why = ('moves no force' if name in fit_result.unidentifiable
+                   else 'only within a base parameter')
             lines.append(f'{name:<14} {fit_result.values[k]:14.6g} {"kept":>11} {base:14.6g}'
-                         "  (not identifiable: the base model's)")
+                         f"  ({why}: the base model's)")
     return lines
 
 
