@@ -7,9 +7,10 @@ are y = Y·π + f_0 + noise with the regressor Y and offset f_0 of the base mode
 
 1. which parameters can be identified at all: the base parameters
    (``base_parameters.base_parameters``) of the regressor of a rich reference motion
-   (``base_parameters.excitation``: a fixed random six-axis motion about home); the parameters outside the independent
-   columns are kept at the base model's values (their share goes into the offset), so an
-   independent column's estimate is its base combination less the kept parameters' share;
+   (``base_parameters.excitation``: a fixed random six-axis motion about home); the
+   parameters outside the independent columns are kept at the base model's values (their
+   share goes into the offset), so an independent column's estimate is its base
+   combination less the kept parameters' share;
 2. whether the data excite them: the independent columns of the data's regressor, scaled
    to unit norm, must have full rank and a condition number below NO_EXCITATION; else the
    fit is refused naming the parameters least excited (a constant pose, too little motion);
@@ -102,10 +103,15 @@ def parse_params(text: str) -> tuple:
     return names
 
 
-def regressor_of(dynamics: InverseDynamics, table: np.ndarray, params: tuple):
-    """Return the regressor of a setpoint table in solve's columns (t first), model gravity."""
+def regressor_of(dynamics: InverseDynamics, table: np.ndarray, params: tuple, forces=None):
+    """
+    Return the regressor of a setpoint table in solve's columns (t first), model gravity.
+
+    ``forces`` (N, 6): with the drive set, the measured forces that fix the power flow's
+    direction (None: the model's).
+    """
     return dynamics.regressor((table[:, 1:4], table[:, 4:8], table[:, 8:14], table[:, 14:20],
-                               table[:, 20:26], dynamics.gravity), params)
+                               table[:, 20:26], dynamics.gravity), params, forces=forces)
 
 
 def structure(dynamics: InverseDynamics, params: tuple):
@@ -117,24 +123,37 @@ def structure(dynamics: InverseDynamics, params: tuple):
 
 def _scaled(matrix: np.ndarray):
     norms = np.linalg.norm(matrix, axis=0)
-    norms[norms == 0] = 1.0
-    return matrix / norms, norms
+    return matrix / np.where(norms == 0, 1.0, norms), norms
 
 
-def _least_squares(matrix: np.ndarray, rhs: np.ndarray):
-    """Return (solution, covariance factor (AᵀA)⁻¹, condition number) of min ‖A·x − b‖."""
+def _triangle(matrix: np.ndarray, rhs: np.ndarray | None = None):
+    """
+    Return the SVD (u, s, vt) of R of A's columns scaled to unit norm, their norms, Qᵀb.
+
+    One QR (R only) of the tall [A | b]: the singular values of R are A's, so nothing of
+    the size of A but the QR itself is computed.
+    """
     scaled, norms = _scaled(matrix)
-    u, s, vt = np.linalg.svd(scaled, full_matrices=False)
-    solution = vt.T @ ((u.T @ rhs) / s) / norms
+    columns = matrix.shape[1]
+    tall = scaled if rhs is None else np.column_stack([scaled, rhs])
+    triangle = np.linalg.qr(tall, mode='r')
+    u, s, vt = np.linalg.svd(triangle[:columns, :columns])
+    return u, s, vt, norms, None if rhs is None else triangle[:columns, columns]
+
+
+def _least_squares(triangle):
+    """Return (solution, covariance factor (AᵀA)⁻¹, condition number) of min ‖A·x − b‖."""
+    u, s, vt, norms, projected = triangle
+    norms = np.where(norms == 0, 1.0, norms)
+    solution = vt.T @ ((u.T @ projected) / s) / norms
     inverse = (vt.T / s ** 2) @ vt / np.outer(norms, norms)
     return solution, inverse, float(s[0] / s[-1])
 
 
-def _check_excitation(matrix: np.ndarray, names, samples: int):
+def _check_excitation(triangle, names, samples: int):
     """Refuse data whose identifiable columns are (nearly) dependent: no excitation."""
-    scaled, _ = _scaled(matrix)
-    s, vt = np.linalg.svd(scaled, full_matrices=False)[1:]
-    zero = np.linalg.norm(matrix, axis=0) == 0
+    _, s, vt, norms, _ = triangle
+    zero = norms == 0
     condition = np.inf if s[-1] == 0 or zero.any() else s[0] / s[-1]
     if condition <= NO_EXCITATION:
         return
@@ -168,12 +187,14 @@ def fit(model, data, params: tuple, validate: float = 0.2) -> Fit:
     base_values = np.asarray(inertial_parameters.parameter_vector(model, params), float)
     identified = np.zeros(len(names), bool)
     identified[list(base.independent)] = True
-    regressor = regressor_of(dynamics, data.table, params)
-    quantity = getattr(regressor, 'measured', 'force')
-    if quantity == 'current' and data.currents is None:
-        raise IdentificationError('the drive set fits motor currents: the input needs the '
-                                  'columns i1…i6 (A)')
+    regressor = regressor_of(dynamics, data.table, params,
+                             data.forces if 'drive' in params else None)
+    quantity = regressor.measured
     measured = data.currents if quantity == 'current' else data.forces
+    if measured is None:
+        raise IdentificationError(f'the fit needs the measured {quantity}s (columns '
+                                  + ('i1…i6 (A)' if quantity == 'current' else 'f1…f6 (N)')
+                                  + ')')
     samples = len(data)
     fitted = samples - int(round(validate * samples))
     columns = np.flatnonzero(identified)
@@ -184,14 +205,16 @@ def fit(model, data, params: tuple, validate: float = 0.2) -> Fit:
     offset = np.asarray(regressor.offset) + matrix[:, ~identified] @ base_values[~identified]
     rows = slice(0, fitted * N_LEGS)
     a, b = matrix[rows][:, columns], measured.reshape(-1)[rows] - offset[rows]
-    _check_excitation(a, [names[k] for k in columns], fitted)
+    ordinary = _triangle(a, b)
+    _check_excitation(ordinary, [names[k] for k in columns], fitted)
     # An ordinary fit, then each leg weighted by 1/σ_j² of its residuals.
-    solution = _least_squares(a, b)[0]
+    solution = _least_squares(ordinary)[0]
     legs = np.tile(np.arange(N_LEGS), fitted)
     dof = max(fitted * N_LEGS - len(columns), 1)
     sigma_leg = _leg_sigma(b - a @ solution, legs, dof)
     weights = 1.0 / sigma_leg[legs]
-    solution, inverse, condition = _least_squares(a * weights[:, None], b * weights)
+    solution, inverse, condition = _least_squares(_triangle(a * weights[:, None],
+                                                            b * weights))
     residual = (b - a @ solution) * weights
     scale = float(residual @ residual) / dof
     values, sigma = base_values.copy(), np.full(len(names), np.nan)
@@ -203,8 +226,8 @@ def fit(model, data, params: tuple, validate: float = 0.2) -> Fit:
     combination = dict(zip(base.independent, base.combinations))
     combinations = tuple(combination.get(k, '') for k in range(len(names)))
     result = Fit(params, names, values, sigma, base_values, identified, combinations,
-                 tuple(base.unidentifiable), condition, data.t, measured, predicted, predicted_base, fitted, quantity,
-                 problems)
+                 tuple(base.unidentifiable), condition, data.t, measured, predicted,
+                 predicted_base, fitted, quantity, problems)
     if not problems:
         result.model = inertial_parameters.model_with_parameters(model, params, values)
     return result

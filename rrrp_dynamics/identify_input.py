@@ -56,7 +56,7 @@ class IdentificationData:
     """Setpoints and what was measured at them, in time order."""
 
     table: np.ndarray                 # (N, 26) solve's input columns, t first
-    forces: np.ndarray                # (N, 6) measured actuator forces (N)
+    forces: np.ndarray | None         # (N, 6) measured actuator forces (N)
     currents: np.ndarray | None       # (N, 6) measured motor currents (A), or None
     source: str                       # where it was read from, for the report
     form: str                         # 'setpoints', 'leg positions' or 'bag'
@@ -196,15 +196,17 @@ def read_csv_input(path: Path, model, cutoff_hz: float | None = None,
                    currents: bool = False) -> IdentificationData:
     """Read a CSV of setpoints or of leg positions, with the measured forces."""
     header, values, lines = _read_columns(path)
-    measured = FORCE_COLUMNS + (CURRENT_COLUMNS if currents else ())
-    optional = () if currents else CURRENT_COLUMNS
+    # The drive set fits the currents (the forces, when given, fix the power flow).
+    measured = CURRENT_COLUMNS if currents else FORCE_COLUMNS
+    optional = FORCE_COLUMNS if currents else CURRENT_COLUMNS
     legs = 'q4_1' in header or not set(INPUT_COLUMNS[1:]) & set(header)
     _check_columns(path, header, (LEG_POSITION_COLUMNS if legs else INPUT_COLUMNS) + measured,
                    optional)
     column = {name: values[:, header.index(name)] for name in header}
     t = column['t']
     check_times(path, t, lines)
-    forces = np.column_stack([column[name] for name in FORCE_COLUMNS])
+    forces = (np.column_stack([column[name] for name in FORCE_COLUMNS])
+              if 'f1' in column else None)
     measured_currents = (np.column_stack([column[name] for name in CURRENT_COLUMNS])
                          if currents else None)
     if not legs:
@@ -225,7 +227,8 @@ def from_leg_positions(path, model, t, q4, forces, currents=None, cutoff_hz=None
     try:
         step = leg_signals.check_time(t)
         signals = leg_signals.setpoints_from_leg_positions(model, t, q4, cutoff)
-        forces = leg_signals.low_pass(forces, step, cutoff)
+        if forces is not None:
+            forces = leg_signals.low_pass(forces, step, cutoff)
         if currents is not None:
             currents = leg_signals.low_pass(currents, step, cutoff)
     except ValueError as err:            # LegSignalError, ForwardKinematicsError
