@@ -172,7 +172,7 @@ def test_the_fitted_file_is_a_model_the_node_loads(synthetic, fitted):
 
 def test_leg_positions_only(synthetic):
     output = synthetic.directory / 'fitted_legs.yaml'
-    assert identify('--input', synthetic.leg_csv, '--params', 'payload', '--output',
+    assert identify('--input', synthetic.leg_csv, '--params', ','.join(PARAMS), '--output',
                     output) == 0
     mass = load_model(output).links['MP'].mass
     assert abs(mass / synthetic.truth.links['MP'].mass - 1) <= 0.02
@@ -185,7 +185,8 @@ def test_the_installed_command(synthetic, tmp_path):
                      np.column_stack([synthetic.table, synthetic.forces])[::4])
     output = tmp_path / 'fitted.yaml'
     run = subprocess.run([installed.script('rrrp-dynamics'), 'identify', '--input', part,
-                          '--params', 'payload', '--output', output, '--validate', '0.25'],
+                          '--params', ','.join(PARAMS), '--output', output, '--validate',
+                          '0.25'],
                          capture_output=True, text=True, timeout=300)
     assert run.returncode == 0, run.stderr
     assert 'MP.m ' in run.stdout and f'wrote {output}' in run.stdout
@@ -235,11 +236,13 @@ def test_a_bag_gives_the_fit_of_the_same_samples_as_a_csv(synthetic, tmp_path):
                      np.column_stack([table, forces]))
     from_bag, from_csv = tmp_path / 'bag.yaml', tmp_path / 'csv.yaml'
     assert identify('--input', bag, '--measured-topic', '/measured_efforts', '--params',
-                    'payload', '--output', from_bag) == 0
-    assert identify('--input', part, '--params', 'payload', '--output', from_csv) == 0
-    a, b = load_model(from_bag).links['MP'], load_model(from_csv).links['MP']
-    assert a.mass == pytest.approx(b.mass, rel=1e-9)
-    np.testing.assert_allclose(a.com, b.com, atol=1e-9)
+                    ','.join(PARAMS), '--output', from_bag) == 0
+    assert identify('--input', part, '--params', ','.join(PARAMS), '--output', from_csv) == 0
+    a, b = load_model(from_bag), load_model(from_csv)
+    assert a.links['MP'].mass == pytest.approx(b.links['MP'].mass, rel=1e-9)
+    np.testing.assert_allclose(a.links['MP'].com, b.links['MP'].com, atol=1e-9)
+    np.testing.assert_allclose(a.leg_viscous_friction, b.leg_viscous_friction, rtol=1e-9)
+    assert abs(a.links['MP'].mass / synthetic.truth.links['MP'].mass - 1) <= 0.005
 
 
 # ----- bad input: a clear error naming what is wrong, and nothing written ------------------
@@ -291,7 +294,7 @@ def _names_missing(synthetic, path):
 
 BAD_INPUTS = {
     'nan': (_nan_row, [':11:', 'column f3', 'not finite']),
-    'unordered': (_unordered, [':22:', 'does not increase']),
+    'unordered': (_unordered, [':23:', 'does not increase']),
     'missing': (_missing_column, [':1:', 'missing column(s) f4']),
     'few': (_too_few, ['too few samples: 40']),
     'constant': (_constant_pose, ['no excitation', 'MP.']),
