@@ -32,6 +32,7 @@ PAYLOAD_INERTIA = np.diag([2.0e-3, 3.0e-3, 4.0e-3])          # about its own cen
 VISCOUS = np.array([30.0, 35.0, 25.0, 40.0, 30.0, 28.0])     # N s/m
 COULOMB = np.array([2.0, 2.5, 1.5, 3.0, 2.0, 2.2])           # N
 NOISE_FRACTION, LEG_POSITION_NOISE = 0.01, 1e-6
+EXCITE_BUDGET = 5.0                                          # s
 
 
 def true_model(base):
@@ -89,7 +90,9 @@ def synthetic(tmp_path_factory) -> Synthetic:
     from rrrp_dynamics import excite
     base = default_model()
     truth = true_model(base)
-    table = np.asarray(excite.excitation(base, DURATION, PARAMS, RATE), float)
+    # A shorter optimisation than the command's (the targets hold for any good excitation).
+    table = np.asarray(excite.excitation(base, DURATION, PARAMS, RATE,
+                                         time_budget=EXCITE_BUDGET), float)
     result = InverseDynamics(truth).solve_batch(table[:, 1:4], table[:, 4:8], table[:, 8:14],
                                                 table[:, 14:20], table[:, 20:26])
     rng = np.random.default_rng(2020)
