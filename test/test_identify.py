@@ -21,7 +21,7 @@ from rrrp_dynamics import identification
 from rrrp_dynamics.contract import ACTUATOR_NAMES, JOINT_STATE
 from rrrp_dynamics.csv_io import INPUT_COLUMNS
 from rrrp_dynamics.dynamics import InverseDynamics
-from rrrp_dynamics.identify_input import FORCE_COLUMNS, LEG_POSITION_COLUMNS
+from rrrp_dynamics.identify_input import CURRENT_COLUMNS, FORCE_COLUMNS, LEG_POSITION_COLUMNS
 from rrrp_dynamics.model import default_model, LinkInertia, load_model
 
 DURATION, RATE = 20.0, 1000.0
@@ -346,3 +346,27 @@ def test_options_are_checked(tmp_path, capsys):
             identify('--input', tmp_path / 'x.csv', '--output', tmp_path / 'y.yaml', *args)
         assert exit_info.value.code == 2
     assert 'payload, friction, links, drive' in capsys.readouterr().err
+
+
+def test_the_drive_set_fits_the_motor_currents(synthetic, tmp_path):
+    """A drive whose rotor inertia and motor friction differ from the file's, from currents."""
+    example = Path(__file__).resolve().parents[1] / 'config' / 'example_drive_6rrrprr.yaml'
+    base = load_model(example)
+    drive = dataclasses.replace(base.drive, rotor_inertia=1.3 * base.drive.rotor_inertia,
+                                viscous_friction=0.7 * base.drive.viscous_friction)
+    rows = synthetic.table[::5]
+    result = InverseDynamics(dataclasses.replace(base, drive=drive)).solve_batch(
+        rows[:, 1:4], rows[:, 4:8], rows[:, 8:14], rows[:, 14:20], rows[:, 20:26])
+    currents = result.motor_currents
+    noise = NOISE_FRACTION * np.sqrt(np.mean(currents ** 2, axis=0))
+    measured = currents + np.random.default_rng(5).normal(size=currents.shape) * noise
+    path = write_csv(tmp_path / 'currents.csv', INPUT_COLUMNS + CURRENT_COLUMNS,
+                     np.column_stack([rows, measured]))
+    output = tmp_path / 'fitted.yaml'
+    assert identify('--input', path, '--params', 'drive', '--model', example, '--output',
+                    output) == 0
+    fitted = load_model(output).drive
+    assert fitted.rotor_inertia == pytest.approx(drive.rotor_inertia, rel=0.02)
+    assert fitted.viscous_friction == pytest.approx(drive.viscous_friction, rel=0.05)
+    assert fitted.coulomb_friction == pytest.approx(drive.coulomb_friction, rel=0.02)
+    assert fitted.screw_lead == drive.screw_lead and fitted.efficiency == drive.efficiency
