@@ -43,6 +43,7 @@ from . import demo as demo_tool
 from . import kernel_cache
 from . import plot as plot_tool
 from . import setpoints
+from .cli_identify import add_identify_command
 from .cli_motion import add_motion_commands
 from .cli_regressor import add_regressor_commands
 from .cli_twin import add_twin_commands
@@ -121,6 +122,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_twin_commands(sub)
     add_regressor_commands(sub)
     add_motion_commands(sub)
+    add_identify_command(sub)
     return parser
 
 
