@@ -616,13 +616,19 @@ class LegKinematics:
                                                for name, value in arrays.items()}))
         self._geometry_fields = fields(self.geometry)     # what the kernel takes
         self.warm = np.empty((N_LEGS, 6))              # the last solution
-        self.warm_inverse = np.empty((N_LEGS, 6, 6))   # its inverse leg Jacobians
         self.info = np.zeros(INFO_SIZE)
+        # The inverse leg Jacobians at home: a leg whose IK needs no step leaves its inverse
+        # untouched, so the warm inverse must always hold a valid one (then the last one).
+        self.home_inverse = np.empty((N_LEGS, 6, 6))
+        self._run(self.model.home_position, np.eye(3), None, None, self.model.q_home.copy(),
+                  self.home_inverse, False, True)
+        self.warm_inverse = self.home_inverse.copy()
         self.reset()
 
     def reset(self):
         """Forget the warm start (the next IK starts from q_home)."""
         self.warm[:] = self.model.q_home
+        self.warm_inverse[:] = self.home_inverse
         self.have_inverse = False
 
     def _run(self, position, rotation, twist, accel, q, jac_inv, have_inverse, motion_wanted):

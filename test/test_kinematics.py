@@ -90,6 +90,26 @@ def test_cold_and_warm_start_reach_the_same_branch(kin):
     np.testing.assert_allclose(warm, cold, atol=1e-12)
 
 
+def test_warm_start_after_a_solution_that_took_no_step():
+    """
+    Check that a warm IK after a first one that needed no Newton step still converges.
+
+    A first IK exactly at home takes no step, so it computes no inverse Jacobian; the next
+    warm start must not use an unset one (it did: 'pose residual inf').
+    """
+    kin = LegKinematics(default_model())
+    home = kin.model.home_position
+    q, *_ = kin.inverse(home, np.eye(3))
+    np.testing.assert_allclose(q, kin.model.q_home, atol=1e-12)
+    turned = rpy_to_matrix(0.0, 0.0, np.radians(0.05))
+    warm, *_ = kin.inverse(home, turned)
+    cold, *_ = LegKinematics(default_model()).inverse(home, turned, q_start=kin.model.q_home)
+    np.testing.assert_allclose(warm, cold, atol=1e-12)
+    kin.reset()
+    again, *_ = kin.inverse(home, turned)
+    np.testing.assert_allclose(again, cold, atol=1e-12)
+
+
 def _check_motion_against_finite_differences(kin, state_at, t, h):
     state = state_at(t)
     motion = kin.motion(state.position, state.rotation, state.twist, state.accel)
