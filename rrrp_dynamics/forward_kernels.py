@@ -19,9 +19,10 @@ import numpy as np
 
 from . import kernel_cache
 from .kernel_state import fields, leg_geometry, LegGeometry, prototype, signature
-from .kinematics import (ACTUATED_JOINT, frobenius_condition, IK_SINGULAR_JACOBIAN, INFO_SIZE,
-                         invert, leg_frames, leg_jacobian, OK, pose_error, setpoint_kinematics,
-                         SINGULARITY_CONDITION, STROKE_LIMIT, within_extrapolation_limit)
+from .kinematics import (ACTUATED_JOINT, actuator_jacobian, frobenius_condition,
+                         IK_SINGULAR_JACOBIAN, INFO_SIZE, invert, leg_frames, leg_jacobian, OK,
+                         pose_error, setpoint_kinematics, SINGULARITY_CONDITION, STROKE_LIMIT,
+                         within_extrapolation_limit)
 from .model import N_LEGS
 from .system_layout import MOTION_SIZE, motion_views
 
@@ -53,25 +54,6 @@ _COMPILE, _INNER = kernel_cache.COMPILE_OPTIONS, kernel_cache.INNER_OPTIONS
 
 
 # ----- the kernels ---------------------------------------------------------------------
-@njit(**_INNER)
-def actuator_jacobian(jac_inv, org, position, jacobian):
-    """
-    Fill the actuator Jacobian J, q̇4 = J·[v; ω] (v of O_P, ω; in B).
-
-    Row j is (a, r_j × a + b) with (a, b) row 4 of leg j's inverse Jacobian (the leg's
-    q̇4 for a twist of its O_6 = O_Pj) and r_j from O_P to O_Pj: the same as the IK's.
-    """
-    for j in range(N_LEGS):
-        a0, a1, a2 = (jac_inv[j, ACTUATED_JOINT, 0], jac_inv[j, ACTUATED_JOINT, 1],
-                      jac_inv[j, ACTUATED_JOINT, 2])
-        r0, r1, r2 = (org[j, 5, 0] - position[0], org[j, 5, 1] - position[1],
-                      org[j, 5, 2] - position[2])
-        jacobian[j, 0], jacobian[j, 1], jacobian[j, 2] = a0, a1, a2
-        jacobian[j, 3] = r1 * a2 - r2 * a1 + jac_inv[j, ACTUATED_JOINT, 3]
-        jacobian[j, 4] = r2 * a0 - r0 * a2 + jac_inv[j, ACTUATED_JOINT, 4]
-        jacobian[j, 5] = r0 * a1 - r1 * a0 + jac_inv[j, ACTUATED_JOINT, 5]
-
-
 @njit(**_INNER)
 def determinant_sign(matrix, work):
     """Return the sign of det(matrix) (0.0 when singular), by Gaussian elimination."""

@@ -35,11 +35,11 @@ from __future__ import annotations
 import numpy as np
 
 from .errors import KinematicsError, RrrpError
-from .forward_kernels import (actuator_jacobian, FK_INFO_SIZE, FK_MOTION_FAILED,
-                              FK_NOT_CONVERGED, FK_OK, FK_OTHER_BRANCH, FK_SINGULAR,
-                              FK_START_FAILED, FK_STROKE_LIMIT, forward_stream)
+from .forward_kernels import (FK_INFO_SIZE, FK_MOTION_FAILED, FK_NOT_CONVERGED, FK_OK,
+                              FK_OTHER_BRANCH, FK_SINGULAR, FK_START_FAILED, FK_STROKE_LIMIT,
+                              forward_stream)
 from .kernel_state import fields
-from .kinematics import (leg_jacobian, LegKinematics, raise_kinematics_error,
+from .kinematics import (actuator_jacobian, leg_jacobian, LegKinematics, raise_kinematics_error,
                          SINGULARITY_CONDITION)
 from .model import Model, N_LEGS
 

@@ -340,6 +340,26 @@ def leg_rates(jac, jac_inv, lever, twist, accel, com_local, rot, org, qd, qdd, b
 
 # ----- all legs ------------------------------------------------------------------------
 @njit(**_INNER)
+def actuator_jacobian(jac_inv, org, position, jacobian):
+    """
+    Fill the actuator Jacobian J, q̇4 = J·[v; ω] (v of O_P, ω; in B).
+
+    Row j is (a, r_j × a + b) with (a, b) row 4 of leg j's inverse Jacobian (the leg's
+    q̇4 for a twist of its O_6 = O_Pj) and r_j from O_P to O_Pj.  ``setpoint_kinematics``
+    checks its condition; the forward kinematics steps with it.
+    """
+    for j in range(N_LEGS):
+        a0, a1, a2 = (jac_inv[j, ACTUATED_JOINT, 0], jac_inv[j, ACTUATED_JOINT, 1],
+                      jac_inv[j, ACTUATED_JOINT, 2])
+        r0, r1, r2 = (org[j, 5, 0] - position[0], org[j, 5, 1] - position[1],
+                      org[j, 5, 2] - position[2])
+        jacobian[j, 0], jacobian[j, 1], jacobian[j, 2] = a0, a1, a2
+        jacobian[j, 3] = r1 * a2 - r2 * a1 + jac_inv[j, ACTUATED_JOINT, 3]
+        jacobian[j, 4] = r2 * a0 - r0 * a2 + jac_inv[j, ACTUATED_JOINT, 4]
+        jacobian[j, 5] = r0 * a1 - r1 * a0 + jac_inv[j, ACTUATED_JOINT, 5]
+
+
+@njit(**_INNER)
 def setpoint_kinematics(position, rotation, twist, accel, q, jac_inv, have_inverse, legs,
                         motion_wanted, motion, info):
     """
@@ -418,15 +438,10 @@ def setpoint_kinematics(position, rotation, twist, accel, q, jac_inv, have_inver
     # of leg j's J⁻¹ and r_j from O_P to O_Pj, scaled to the leg length.
     levers = np.empty((N_LEGS, 3))
     actuator, actuator_inv = np.empty((6, 6)), np.empty((6, 6))
+    actuator_jacobian(jac_inv, org, position, actuator)
     for j in range(N_LEGS):
         for c in range(3):
             levers[j, c] = org[j, 5, c] - position[c]
-        a, b, r = jac_inv[j, ACTUATED_JOINT, :3], jac_inv[j, ACTUATED_JOINT, 3:], levers[j]
-        for c in range(3):
-            actuator[j, c] = a[c]
-        actuator[j, 3] = r[1] * a[2] - r[2] * a[1] + b[0]
-        actuator[j, 4] = r[2] * a[0] - r[0] * a[2] + b[1]
-        actuator[j, 5] = r[0] * a[1] - r[1] * a[0] + b[2]
         for c in range(6):
             actuator[j, c] /= twist_scale[c]
     ones = np.ones((6, 6))

@@ -705,6 +705,45 @@ def refresh_preconditioner(rot, org, counters, joint_origins, joint_axes, leg_lu
 
 
 @njit(**_INNER)
+def setpoint_motion(inputs, orientation_kind, model, stream, out, motion, rotation, info):
+    """
+    Validate a setpoint, solve its IK and link motion, fill b of the model; returns a status.
+
+    ``setpoint``'s steps up to b, also the regressor's (regressor.py): an entry that linked
+    ``setpoint`` whole would compile GMRES a second time.  rotation: R of the platform (a
+    work array).  The IK warm starts are described at ``setpoint``.
+    """
+    q_warm, inverse_warm, q_history = stream.q_warm, stream.inverse_warm, stream.q_history
+    counters = stream.counters
+    status = rotation_from_inputs(inputs, orientation_kind, rotation, info)
+    if status != OK:
+        return status
+    position, twist = inputs[POSITION:POSITION_STOP], inputs[TWIST:TWIST_STOP]
+    accel = inputs[ACCELERATION:ACCELERATION_STOP]
+    wrench, gravity = inputs[WRENCH:WRENCH_STOP], inputs[GRAVITY:GRAVITY_STOP]
+    (q, _, _, rot, org, body_twist, body_twist_rate, com, com_acceleration, _) = motion
+    q_flat = out[MOTION_Q:MOTION_Q_STOP]                        # q of the motion, flat
+    warm_start(q_history, counters[Q_HISTORY], q_flat)
+    if not within_extrapolation_limit(q, q_warm):
+        copy_into(q, q_warm)
+    jac_inv = inverse_warm.copy()
+    status = setpoint_kinematics(position, rotation, twist, accel, q, jac_inv,
+                                 counters[HAVE_INVERSE] != 0, model.legs, True, motion, info)
+    if status != OK:
+        counters[Q_HISTORY] = 0
+        return status
+    counters[Q_HISTORY] = remember(q_history, counters[Q_HISTORY], q_flat)
+    copy_into(q_warm, q)
+    copy_into(inverse_warm, jac_inv)
+    counters[HAVE_INVERSE] = 1
+    right_hand_side(position, rotation, twist, accel, wrench, gravity, model.mass,
+                    model.inertia, model.platform_mass, model.platform_com,
+                    model.platform_inertia, rot, org, body_twist, body_twist_rate, com,
+                    com_acceleration, model.exact, stream.rhs)
+    return OK
+
+
+@njit(**_INNER)
 def setpoint(inputs, orientation_kind, model, stream, out, motion, stats, info):
     """
     Run the whole pipeline of one setpoint.
@@ -723,40 +762,17 @@ def setpoint(inputs, orientation_kind, model, stream, out, motion, stats, info):
     """
     src, sign, indices, indptr = model.src, model.sign, model.indices, model.indptr
     exact, solver, settings = model.exact, model.solver, model.settings
-    q_warm, inverse_warm, q_history = stream.q_warm, stream.inverse_warm, stream.q_history
     counters, history, data, rhs = stream.counters, stream.history, stream.data, stream.rhs
     joint_origins, joint_axes = stream.joint_origins, stream.joint_axes
     leg_lu, leg_pivots, leg_n = stream.leg_lu, stream.leg_pivots, stream.leg_n
     platform_lu, platform_pivots = stream.platform_lu, stream.platform_pivots
-    rotation = np.empty((3, 3))
-    status = rotation_from_inputs(inputs, orientation_kind, rotation, info)
+    status = setpoint_motion(inputs, orientation_kind, model, stream, out, motion,
+                             np.empty((3, 3)), info)
     if status != OK:
         return status
-    position, twist = inputs[POSITION:POSITION_STOP], inputs[TWIST:TWIST_STOP]
-    accel = inputs[ACCELERATION:ACCELERATION_STOP]
-    wrench, gravity = inputs[WRENCH:WRENCH_STOP], inputs[GRAVITY:GRAVITY_STOP]
-    (q, qd, _, rot, org, body_twist, body_twist_rate, com, com_acceleration,
-     _) = motion
+    qd, rot, org = motion[1], motion[3], motion[4]
     forces, x = out[OUT_FORCES:OUT_X], out[OUT_X:]
-    q_flat = out[MOTION_Q:MOTION_Q_STOP]                        # q of the motion, flat
-    warm_start(q_history, counters[Q_HISTORY], q_flat)
-    if not within_extrapolation_limit(q, q_warm):
-        copy_into(q, q_warm)
-    jac_inv = inverse_warm.copy()
-    status = setpoint_kinematics(position, rotation, twist, accel, q, jac_inv,
-                                 counters[HAVE_INVERSE] != 0, model.legs, True, motion, info)
-    if status != OK:
-        counters[Q_HISTORY] = 0
-        return status
-    counters[Q_HISTORY] = remember(q_history, counters[Q_HISTORY], q_flat)
-    copy_into(q_warm, q)
-    copy_into(inverse_warm, jac_inv)
-    counters[HAVE_INVERSE] = 1
     assemble(rot, org, src, sign, data)
-    right_hand_side(position, rotation, twist, accel, wrench, gravity, model.mass,
-                    model.inertia, model.platform_mass, model.platform_com,
-                    model.platform_inertia, rot, org, body_twist, body_twist_rate, com,
-                    com_acceleration, exact, rhs)
     b_norm = math.sqrt(np.dot(rhs, rhs))
     rtol = settings[0]
     if b_norm == 0.0:

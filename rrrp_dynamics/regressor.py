@@ -33,18 +33,16 @@ import numpy as np
 from .kernel_cache import INNER_OPTIONS
 from .kernel_state import fields, model_arrays, ModelArrays, prototype, signature, \
     stream_state, StreamState
-from .kinematics import (ACTUATED_JOINT, copy_into, entry, OK, setpoint_kinematics,
-                         within_extrapolation_limit)
+from .kinematics import ACTUATED_JOINT, entry, OK
 from .model import N_LEGS
-from .newton_euler import (block_factor, cross_add, HAVE_INVERSE, joint_geometry,
-                           LEG_UNKNOWNS, lu_solve, OVERFLOW, platform_rows, Q_HISTORY,
-                           remember, right_hand_side, rotation_from_inputs, warm_start)
+from .newton_euler import (block_factor, cross_add, joint_geometry, LEG_UNKNOWNS, lu_solve,
+                           OVERFLOW, platform_rows, setpoint_motion)
 from .system_layout import (ACCELERATION, ACCELERATION_STOP, ACTUATOR_BLOCK,
                             AXIAL_FROM_BODY, AXIAL_INTO_BODY, AXIAL_LINK, axial_row, euler_row,
                             GRAVITY, GRAVITY_STOP, JOINT_BLOCKS, LEG_BODIES, LEG_LINKS,
-                            link_body, MOTION_Q, MOTION_Q_STOP, motion_views, newton_row,
-                            PLATFORM_BLOCK, PLATFORM_EULER_ROWS, PLATFORM_NEWTON_ROWS,
-                            POSITION, POSITION_STOP, TWIST, TWIST_STOP, WRENCH, WRENCH_STOP)
+                            link_body, motion_views, newton_row, PLATFORM_BLOCK,
+                            PLATFORM_EULER_ROWS, PLATFORM_NEWTON_ROWS, POSITION, POSITION_STOP,
+                            TWIST_STOP)
 
 _INNER = INNER_OPTIONS
 #: The parameters of one body (inertial_parameters.BODY_PARAMETERS) and the rows of its
@@ -252,45 +250,6 @@ def add_body(matrix, first_row, first_column, newton, euler, axial, terms, with_
             row[first_column + k] += (n0 * terms[0, k] + n1 * terms[1, k] + n2 * terms[2, k]
                                       + e0 * terms[3, k] + e1 * terms[4, k]
                                       + e2 * terms[5, k] + a * terms[AXIAL_TERM, k])
-
-
-@njit(**_INNER)
-def setpoint_motion(inputs, orientation_kind, model, stream, out, motion, rotation, info):
-    """
-    Validate a setpoint, solve its IK and link motion, fill b of the model; returns a status.
-
-    ``newton_euler.setpoint``'s steps up to b (the same warm starts of the IK along the
-    stream), without A's values and the solve: an entry that linked ``setpoint`` would
-    compile GMRES a second time.  rotation: R of the platform.
-    """
-    q_warm, inverse_warm, q_history = stream.q_warm, stream.inverse_warm, stream.q_history
-    counters = stream.counters
-    status = rotation_from_inputs(inputs, orientation_kind, rotation, info)
-    if status != OK:
-        return status
-    position, twist = inputs[POSITION:POSITION_STOP], inputs[TWIST:TWIST_STOP]
-    accel = inputs[ACCELERATION:ACCELERATION_STOP]
-    wrench, gravity = inputs[WRENCH:WRENCH_STOP], inputs[GRAVITY:GRAVITY_STOP]
-    (q, _, _, rot, org, body_twist, body_twist_rate, com, com_acceleration, _) = motion
-    q_flat = out[MOTION_Q:MOTION_Q_STOP]                        # q of the motion, flat
-    warm_start(q_history, counters[Q_HISTORY], q_flat)
-    if not within_extrapolation_limit(q, q_warm):
-        copy_into(q, q_warm)
-    jac_inv = inverse_warm.copy()
-    status = setpoint_kinematics(position, rotation, twist, accel, q, jac_inv,
-                                 counters[HAVE_INVERSE] != 0, model.legs, True, motion, info)
-    if status != OK:
-        counters[Q_HISTORY] = 0
-        return status
-    counters[Q_HISTORY] = remember(q_history, counters[Q_HISTORY], q_flat)
-    copy_into(q_warm, q)
-    copy_into(inverse_warm, jac_inv)
-    counters[HAVE_INVERSE] = 1
-    right_hand_side(position, rotation, twist, accel, wrench, gravity, model.mass,
-                    model.inertia, model.platform_mass, model.platform_com,
-                    model.platform_inertia, rot, org, body_twist, body_twist_rate, com,
-                    com_acceleration, model.exact, stream.rhs)
-    return OK
 
 
 @njit(**_INNER)
