@@ -9,11 +9,10 @@ rclpy, the node, spin until Ctrl-C / SIGTERM (exit 0), a bad parameter or model 
 line on stderr and exit 2.  ``stamp``/``stamp_ns`` convert a header stamp.
 
 Beside the node: imports rclpy, rcl_interfaces, ``contract``, ``node_parameters``
-(StartupError) and ``node_main`` (its handling of the stop signals).
+(StartupError) and ``stop_signals`` (the nodes' one handling of Ctrl-C/SIGTERM).
 """
 from __future__ import annotations
 
-import re
 import sys
 
 from rcl_interfaces.msg import ParameterDescriptor
@@ -24,9 +23,10 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rclpy.utilities import remove_ros_args
 
-from . import node_main as stop_signals   # the node's handling of Ctrl-C/SIGTERM: one
 from .contract import NS
 from .node_parameters import parameter_exception_text, StartupError
+from .stop_signals import (ignore_stop_signals, rcl_message, rclpy_handles_them, signals_held,
+                           stop_quietly_on_signals)
 
 #: A parameter without a default (its value None unless set): a double array.
 UNSET_DOUBLES = Parameter.Type.DOUBLE_ARRAY
@@ -95,13 +95,13 @@ def run_node(make_node, name: str, args=None) -> int:
                             '--ros-args)')
     # As inverse_dynamics_node: a second SIGINT (ros2 launch under timeout -s INT signals
     # the process group and the node) must not break off the clean-up with a traceback.
-    stop_signals._stop_quietly_on_signals()
+    stop_quietly_on_signals()
     try:
-        with stop_signals._signals_held():
+        with signals_held():
             rclpy.init(args=argv)
-            stop_signals._signals.rclpy_handles_them = True
+            rclpy_handles_them()
     except Exception as err:   # noqa: BLE001 — RCLError: a bad params file
-        return _error(name, re.sub(r',? at /\S+:\d+', '', ' '.join(str(err).split())))
+        return _error(name, rcl_message(err))
     node = None
     try:
         try:
@@ -122,5 +122,5 @@ def run_node(make_node, name: str, args=None) -> int:
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
-        stop_signals._ignore_stop_signals()
+        ignore_stop_signals()
     return 0
