@@ -21,7 +21,6 @@ Core (no ROS): imports ``drive``, ``dynamics_regressor`` (``regressor``), ``erro
 """
 from __future__ import annotations
 
-import threading
 import time
 
 import numba
@@ -29,6 +28,7 @@ import numpy as np
 
 from . import dynamics_regressor
 from . import newton_euler as ne
+from .batch_threads import check_threads, in_parts, MIN_ROWS
 from .drive import check_torque_limit, motor_outputs
 from .errors import InputError, KinematicsError, SolverError
 from .input_checks import (motor_torque_bound, orientation_of, put_orientation, put_orientations,
@@ -55,7 +55,7 @@ _SOLVER_CODES = {'gmres': ne.GMRES, 'direct': ne.DIRECT, 'block': ne.BLOCK}
 #: solve_batch gives each thread a contiguous chunk of at least this many rows (a chunk
 #: starts cold: IK from q_home, no GMRES history); a shorter table is one stream, solved
 #: exactly as ``solve`` one row after the other would.
-BATCH_MIN_ROWS = 256
+BATCH_MIN_ROWS = MIN_ROWS
 #: solve_batch's threads by default: NUMBA_NUM_THREADS, else the CPUs numba sees.
 BATCH_THREADS = numba.config.NUMBA_NUM_THREADS
 _NO_ROWS = np.empty((0, ROW_SIZE))
@@ -271,9 +271,7 @@ class InverseDynamics:
         inputs[:, _GRAVITY] = (self.gravity if gravity is None
                                else vector(gravity, 3, 'gravity'))
         kind = put_orientations(inputs, orientations)
-        threads = BATCH_THREADS if threads is None else int(threads)
-        if threads < 1:
-            raise ValueError(f'threads must be ≥ 1, got {threads}')
+        threads = check_threads(BATCH_THREADS if threads is None else threads)
         if self.solver == 'direct':
             forces, q = np.empty((count, 6)), np.empty((count, N_LEGS, 6))
             qd, qdd = np.empty((count, N_LEGS, 6)), np.empty((count, N_LEGS, 6))
@@ -283,35 +281,17 @@ class InverseDynamics:
                                None if self.model.drive is None
                                else self._motor(forces, q, qd, qdd))
         rows = np.empty((count, ROW_SIZE))
-        chunks = max(1, min(count // BATCH_MIN_ROWS, threads))
-        bounds = np.linspace(0, count, chunks + 1).round().astype(np.int64)
-        outcomes = [None] * chunks      # (status, first row not done, info) or an exception
         kernel = ne.solve_rows.compiled()
 
-        def run(chunk):
-            start, stop = int(bounds[chunk]), int(bounds[chunk + 1])
-            try:
-                stream = self._new_stream(self.model.q_home.astype(float),
-                                          np.empty((N_LEGS, 6, 6)))
-                stats, info = np.zeros(STATS_SIZE), np.zeros(INFO_SIZE)
-                status = kernel(inputs, kind, self._model_fields, fields(stream), start, stop,
-                                np.empty(self._out_size), stats, info, rows)
-                outcomes[chunk] = (status, start + int(stats[STAT_ROWS]), info)
-            except BaseException as err:    # noqa: B036 — re-raised in the calling thread
-                outcomes[chunk] = err
+        def run(start, stop):          # (status, first row not done, info)
+            stream = self._new_stream(self.model.q_home.astype(float),
+                                      np.empty((N_LEGS, 6, 6)))
+            stats, info = np.zeros(STATS_SIZE), np.zeros(INFO_SIZE)
+            status = kernel(inputs, kind, self._model_fields, fields(stream), start, stop,
+                            np.empty(self._out_size), stats, info, rows)
+            return status, start + int(stats[STAT_ROWS]), info
 
-        workers = [threading.Thread(target=run, args=(chunk,), daemon=True)
-                   for chunk in range(1, chunks)]
-        for worker in workers:
-            worker.start()
-        try:
-            run(0)
-        finally:
-            for worker in workers:
-                worker.join()
-        for outcome in outcomes:
-            if isinstance(outcome, BaseException):
-                raise outcome
+        outcomes = in_parts(count, threads, run, BATCH_MIN_ROWS)
         failed = [outcome for outcome in outcomes if outcome[0] != ne.OK]
         bad = failed[0][1] if failed else count
         forces, q, qd, qdd, iterations, residual = batch_fields(rows)

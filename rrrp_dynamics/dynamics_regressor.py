@@ -24,13 +24,13 @@ Core (no ROS): imports ``regressor``, ``inertial_parameters``, ``input_checks``,
 from __future__ import annotations
 
 from dataclasses import dataclass
-import threading
 
 import numba
 import numpy as np
 
 from . import newton_euler as ne
 from . import regressor as kernels
+from .batch_threads import in_parts
 from .errors import InputError, SetpointError
 from .inertial_parameters import parameter_names, parameter_sets, parameter_vector, set_names
 from .input_checks import put_orientations, QUATERNION_KIND, vector
@@ -39,8 +39,6 @@ from .kinematics import INFO_SIZE
 from .model import leg_friction, N_LEGS
 from .system_layout import INPUT, INPUT_SIZE, out_size
 
-#: A part of the table a thread takes has at least this many rows (each starts cold).
-MIN_ROWS = 256
 _SETS_OF_BODIES = ('payload', 'links')
 
 
@@ -157,39 +155,18 @@ def regressor(model, model_arrays, new_stream, raise_error, setpoints, params, g
 def _run(rest, new_stream, raise_error, inputs, kind, matrix, offset, actuator,
          payload_column, links_column, model, threads):
     """Run the kernel over contiguous parts of the table in threads; raise the first error."""
-    count = len(inputs)
-    threads = numba.config.NUMBA_NUM_THREADS if threads is None else int(threads)
-    if threads < 1:
-        raise ValueError(f'threads must be ≥ 1, got {threads}')
-    chunks = max(1, min(count // MIN_ROWS, threads))
-    bounds = np.linspace(0, count, chunks + 1).round().astype(np.int64)
-    outcomes = [None] * chunks
     kernel = kernels.regressor_rows.compiled()
     rest_fields, size = fields(rest), out_size(bool(rest.exact))
 
-    def run(chunk):
-        first, stop = int(bounds[chunk]), int(bounds[chunk + 1])
-        try:
-            stream = new_stream(model.q_home.astype(float), np.empty((N_LEGS, 6, 6)))
-            stats, info = np.zeros(1), np.zeros(INFO_SIZE)
-            status = kernel(inputs, kind, rest_fields, fields(stream), first, stop, payload_column,
-                            links_column, matrix, offset, actuator, np.empty(size), stats, info)
-            outcomes[chunk] = (status, first + int(stats[0]), info)
-        except BaseException as err:     # noqa: B036 — re-raised in the calling thread
-            outcomes[chunk] = err
+    def run(first, stop):          # (status, first row not done, info)
+        stream = new_stream(model.q_home.astype(float), np.empty((N_LEGS, 6, 6)))
+        stats, info = np.zeros(1), np.zeros(INFO_SIZE)
+        status = kernel(inputs, kind, rest_fields, fields(stream), first, stop, payload_column,
+                        links_column, matrix, offset, actuator, np.empty(size), stats, info)
+        return status, first + int(stats[0]), info
 
-    workers = [threading.Thread(target=run, args=(chunk,), daemon=True)
-               for chunk in range(1, chunks)]
-    for worker in workers:
-        worker.start()
-    try:
-        run(0)
-    finally:
-        for worker in workers:
-            worker.join()
-    for outcome in outcomes:
-        if isinstance(outcome, BaseException):
-            raise outcome
+    outcomes = in_parts(len(inputs), numba.config.NUMBA_NUM_THREADS if threads is None
+                        else threads, run)
     for status, bad, info in outcomes:
         if status != ne.OK:
             try:
