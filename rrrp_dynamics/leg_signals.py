@@ -32,7 +32,6 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
-from scipy import signal
 
 from .csv_io import INPUT_COLUMNS
 from .forward_kinematics import ForwardKinematics, quaternions_xyzw
@@ -96,6 +95,7 @@ def low_pass(values, step: float, cutoff_hz: float | None):
     if not 0 < cutoff_hz < nyquist:
         raise LegSignalError(f'cut-off {cutoff_hz!r} Hz must lie between 0 and the Nyquist '
                              f'frequency {nyquist:.6g} Hz')
+    from scipy import signal           # here: its import costs every command a second
     sos = signal.butter(FILTER_ORDER, cutoff_hz, fs=1.0 / step, output='sos')
     count = len(values)
     fit = min(count, max(4, int(round(EDGE_FIT_SECONDS / step))))
