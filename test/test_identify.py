@@ -23,6 +23,7 @@ from rrrp_dynamics.csv_io import INPUT_COLUMNS
 from rrrp_dynamics.dynamics import InverseDynamics
 from rrrp_dynamics.identify_input import CURRENT_COLUMNS, FORCE_COLUMNS, LEG_POSITION_COLUMNS
 from rrrp_dynamics.model import default_model, LinkInertia, load_model
+from rrrp_dynamics.rotation import quaternion_to_matrix
 
 DURATION, RATE = 20.0, 1000.0
 PARAMS = ('payload', 'friction')
@@ -370,3 +371,35 @@ def test_the_drive_set_fits_the_motor_currents(synthetic, tmp_path):
     assert fitted.viscous_friction == pytest.approx(drive.viscous_friction, rel=0.05)
     assert fitted.coulomb_friction == pytest.approx(drive.coulomb_friction, rel=0.02)
     assert fitted.screw_lead == drive.screw_lead and fitted.efficiency == drive.efficiency
+
+
+def test_data_of_the_twin_an_independent_plant(synthetic, tmp_path):
+    """
+    Check identify on data of the MuJoCo twin: a plant that is not the solver.
+
+    The twin of a model with the payload (no friction: MuJoCo's frictionloss is not the tanh
+    law) tracks the excitation with leg PD plus the feedforward of the base model; the
+    encoders' q4 and the forces the legs applied, as a robot would log them, go to
+    ``identify`` from leg positions only.
+    """
+    pytest.importorskip('mujoco')
+    from rrrp_dynamics import plant as plant_tool
+    from rrrp_dynamics import simulate
+    truth = dataclasses.replace(synthetic.truth, leg_viscous_friction=0.0,
+                                leg_coulomb_friction=0.0)
+    table = synthetic.table
+    rotations = np.array([quaternion_to_matrix(q) for q in table[:, 4:8]])
+    setpoints = simulate.Setpoints(table[:, 0], table[:, 1:4], rotations, table[:, 8:14],
+                                   table[:, 14:20], table[:, 20:26], truth.gravity)
+    reference = simulate.reference(InverseDynamics(synthetic.base), setpoints)
+    twin = plant_tool.Plant(truth, gravity=truth.gravity)
+    run = simulate.run_controller(twin, setpoints, reference, 'pd+ff',
+                                  simulate.leg_gains(synthetic.base, simulate.BANDWIDTH))
+    q4 = run.leg_error + reference.q[:, :, 3]
+    path = write_csv(tmp_path / 'twin.csv', LEG_POSITION_COLUMNS + FORCE_COLUMNS,
+                     np.column_stack([table[:, 0], q4, run.forces]))
+    output = tmp_path / 'fitted_twin.yaml'
+    assert identify('--input', path, '--params', 'payload', '--output', output) == 0
+    fitted, true = load_model(output).links['MP'], truth.links['MP']
+    assert abs(fitted.mass / true.mass - 1) <= 0.005     # the targets of solve's data
+    assert np.linalg.norm(fitted.com - true.com) <= 1e-3
