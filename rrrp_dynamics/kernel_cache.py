@@ -61,7 +61,7 @@ INNER_OPTIONS = {**COMPILE_OPTIONS, 'no_cpython_wrapper': True, 'no_cfunc_wrappe
 MANIFEST = 'manifest.json'
 #: A cold compile of every kernel on the project's 2-core machine (doc/performance.md), for
 #: the estimate printed before a compile when no earlier compile here says better.
-TYPICAL_COMPILE_SECONDS = 40
+TYPICAL_COMPILE_SECONDS = 55
 
 #: The entry kernels in the order they were defined (``entry`` adds them).
 ENTRIES: list['EntryKernel'] = []
@@ -247,7 +247,10 @@ def prepare(report: Callable[[str], None] | None = None, jobs: int | None = None
     seconds, start = {}, time.perf_counter()
     if reason is not None and jobs > 1:
         child = _start_separate_compile()
-    for number, kernel in enumerate(ENTRIES, 1):
+    # The child's kernel last: the others compile here meanwhile, not after waiting for it.
+    order = sorted(ENTRIES, key=lambda kernel: child is not None
+                   and kernel.__name__ == SEPARATE_KERNEL)
+    for number, kernel in enumerate(order, 1):
         began, where = time.perf_counter(), ''
         if child is not None and kernel.__name__ == SEPARATE_KERNEL:
             began, where = start, ' (in a child process, beside the others)'
