@@ -29,8 +29,7 @@ print('starting up')
 print({COMPILING!r})
 print('numba: a warning of no interest')
 time.sleep(1.0)
-print({READY_LINE!r})
-print('after the ready line')
+sys.stdout.write({READY_LINE!r} + '\\nafter the ready line\\n')  # one write: both lines at once
 time.sleep(60)
 """
 #: A fake node that never becomes ready.
